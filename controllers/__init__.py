@@ -1,12 +1,12 @@
 """Controllers for the WIP testbench.  This package never imports MuJoCo."""
 
-from controllers.backstepping import REGRESSORS, AdaptiveBackstepping, BacksteppingConfig
+from controllers.backstepping import LAWS, AdaptiveBackstepping, BacksteppingConfig
 from controllers.base import Controller, Output
 from controllers.lqr import Lqr, LqrConfig
 from controllers.reference import RampHeading, Reference
 
 __all__ = [
-    "REGRESSORS",
+    "LAWS",
     "AdaptiveBackstepping",
     "BacksteppingConfig",
     "Controller",

@@ -15,7 +15,7 @@ VARIANTS = [
 ]
 
 
-@pytest.mark.parametrize("controller", ["backstepping", "backstepping-safe", "lqr"])
+@pytest.mark.parametrize("controller", ["backstepping", "backstepping-weighted", "backstepping-safe", "lqr"])
 def test_batch_equals_one_at_a_time(controller):
     sc = scenario.replace_duration(scenario.load("paper"), 4.0)
     variants = [dataclasses.replace(v, gain_scale=1.0) for v in VARIANTS] if controller == "lqr" else VARIANTS
@@ -40,14 +40,14 @@ def test_batch_equals_one_at_a_time(controller):
             assert got["t_converge_s"] == pytest.approx(want["t_converge_s"], abs=1e-9)
         for name, value in want["final_estimates"].items():
             assert got["final_estimates"][name] == pytest.approx(value, rel=1e-9, abs=1e-9)
-    if controller == "backstepping":  # the paper-faithful form loses the 28 deg, 1.5x-mass case: falls match too
+    if controller == "backstepping-weighted":  # ours loses the 28 deg, 1.5x-mass case: falls match too
         assert [r["status"] for r in together].count("fell") == 1
 
 
 def test_batch_refuses_what_it_does_not_implement():
-    with pytest.raises(batch.BatchError, match="LQR has none"):
+    with pytest.raises(batch.BatchError, match="LQR has neither"):
         batch.run_batch(scenario.load("paper"), "lqr", [batch.Variant(gain_scale=2.0)])
     with pytest.raises(batch.BatchError, match="ideal sensors"):
         batch.run_batch(scenario.load("noisy-sensors"), "backstepping", VARIANTS[:1])
-    with pytest.raises(batch.BatchError, match="the paper regressors and LQR"):
+    with pytest.raises(batch.BatchError, match="paper and weighted laws"):
         batch.run_batch(scenario.load("paper"), "backstepping-full", VARIANTS[:1])

@@ -1,15 +1,20 @@
-"""Regressor identities and the Lyapunov argument, checked on the analytic models."""
+"""Regressor identities and the Lyapunov arguments of the paper's law and ours, on the analytic models."""
 
+import ast
+import copy
+import inspect
 import math
+import re
 
 import numpy as np
 import pytest
 
-from controllers import AdaptiveBackstepping, BacksteppingConfig, RampHeading
+from controllers import AdaptiveBackstepping, BacksteppingConfig, RampHeading, Reference, laws
 from wipmj import analytic, model
 from wipmj.mixer import Mixer
 
 P = model.extract_params(model.load_model())
+MIXER = Mixer(P.R, P.D, P.tau_max)
 
 
 def random_states(n, seed=0):
@@ -23,19 +28,137 @@ def varpi(alpha):
     return P.m22 * P.m33 / (P.m23 * math.cos(alpha)) - P.m23 * math.cos(alpha)
 
 
+def paper_truth(alpha):
+    """The paper law's parameters from the robot's numbers (docs/controller.md), at tilt alpha."""
+    return np.array(
+        [
+            2 * P.K,
+            P.B * P.D**2 / (2 * P.R**2),
+            P.m11(alpha),
+            P.m22 * P.g,
+            P.m22 * P.K / P.m23,
+            P.m23,
+            2 * P.B / P.R**2,
+            varpi(alpha),
+        ]
+    )
+
+
+def random_reference(rng):
+    """Desired heading and tilt with every derivative non-zero, so that each term of the law matters."""
+    return Reference(theta=tuple(rng.uniform(-1, 1, 4)), alpha=tuple(rng.uniform(-0.1, 0.1, 4)))
+
+
 def test_paper_regressors_are_exact_for_the_paper_model():
-    ctrl = AdaptiveBackstepping(P, BacksteppingConfig(regressor="paper"))
-    theta1, theta2 = ctrl.true_state[:2], ctrl.true_state[3:7]
+    # Heading: m11 zeta1_ddot + theta1^T Psi1 = tau1; tilt in the paper's sign: varpi zeta3_ddot = theta2^T Psi2 - tau2.
     for zeta, zd, tau, _ in random_states(200):
         acc = analytic.accel(P, zeta, zd, tau, "paper")
         a, (omega, v, alpha_dot) = zeta[2], zd
         s, c = math.sin(a), math.cos(a)
+        truth = paper_truth(a)
         psi1 = np.array([s * c * alpha_dot * omega, omega])
-        psi2 = np.array([-math.tan(a), -s * omega**2, s * alpha_dot**2, -v])
+        psi2 = np.array([math.tan(a), s * omega**2, -s * alpha_dot**2, v])
         tau1 = P.D * (tau[1] - tau[0]) / (2 * P.R)
         tau2 = (tau[0] + tau[1]) / P.R
-        assert P.m11(a) * acc[0] + theta1 @ psi1 == pytest.approx(tau1, rel=1e-9, abs=1e-9)
-        assert varpi(a) * acc[2] + theta2 @ psi2 == pytest.approx(-tau2, rel=1e-9, abs=1e-9)
+        assert P.m11(a) * acc[0] + truth[:2] @ psi1 == pytest.approx(tau1, rel=1e-9, abs=1e-9)
+        assert varpi(a) * acc[2] - truth[3:7] @ psi2 == pytest.approx(-tau2, rel=1e-9, abs=1e-9)
+
+
+def paper_lyapunov_rate(ctrl, zeta, zd, ref, x):
+    """(V2_dot + V4_dot, -sum c_i z_i^2, V2 + V4) along the paper model under ctrl, m11 and varpi frozen.
+
+    Written from the paper's definitions (19)-(21), (39)-(41), (31), (51), independently of the law's code.
+    """
+    cfg = ctrl.config
+    out = ctrl.output(0.0, zeta, zd, ref, x)
+    acc = analytic.accel(P, zeta, zd, np.array(MIXER.to_wheels(*out.tau)), "paper")  # no saturation
+    a, (omega, _, alpha_dot) = zeta[2], zd
+    th, al = ref.theta, ref.alpha
+    z1 = zeta[0] - th[0]
+    z2 = omega - th[1] + cfg.c1 * z1
+    z3 = a - al[0]
+    z4 = alpha_dot - al[1] + cfg.c3 * z3
+    z1d = omega - th[1]
+    z2d = acc[0] - th[2] + cfg.c1 * z1d
+    z3d = alpha_dot - al[1]
+    z4d = acc[2] - al[2] + cfg.c3 * z3d
+    err = x - paper_truth(a)
+    g = ctrl.gains
+    m11, w = P.m11(a), varpi(a)
+    rate = z1 * z1d + z2 * z2d + z3 * z3d + z4 * z4d
+    rate += np.sum(err[:3] * out.x_dot[:3] / g[:3]) / m11 + np.sum(err[3:] * out.x_dot[3:] / g[3:]) / w
+    value = 0.5 * (z1**2 + z2**2 + z3**2 + z4**2)
+    value += 0.5 * np.sum(err[:3] ** 2 / g[:3]) / m11 + 0.5 * np.sum(err[3:] ** 2 / g[3:]) / w
+    target = -(cfg.c1 * z1**2 + cfg.c2 * z2**2 + cfg.c3 * z3**2 + cfg.c4 * z4**2)
+    return rate, target, value, out.lyapunov
+
+
+def paper_law_cases(n, seed):
+    for zeta, zd, _, rng in random_states(n, seed=seed):
+        yield zeta, zd, random_reference(rng), paper_truth(zeta[2]) * rng.uniform(0.3, 1.7, 8)
+
+
+def test_paper_law_gives_the_papers_lyapunov_identities_33_and_53_on_the_paper_model():
+    ctrl = AdaptiveBackstepping(P, BacksteppingConfig(law="paper"))
+    for zeta, zd, ref, x in paper_law_cases(250, seed=3):
+        rate, target, value, reported = paper_lyapunov_rate(ctrl, zeta, zd, ref, x)
+        assert rate == pytest.approx(target, rel=1e-9, abs=1e-9)
+        assert reported == pytest.approx(value, rel=1e-12)  # the controller reports the paper's whole V2 + V4
+
+
+TAGGED = ("26", "27", "29", "30", "46", "47", "49", "50")
+
+
+def sign_mutants():
+    """Every single-sign mutant of the lines of paper_law tagged with equations (26)-(30), (46)-(50).
+
+    Each '+' becomes '-' and back, each unary minus is dropped, and each right-hand side is negated.
+    """
+    source = inspect.getsource(laws)
+    tree = ast.parse(source)
+    lines = source.splitlines()
+    func = next(n for n in tree.body if isinstance(n, ast.FunctionDef) and n.name == "paper_law")
+    for i, stmt in enumerate(func.body):
+        tag = re.search(r"# \((\d+)\)", lines[stmt.lineno - 1])
+        if not (isinstance(stmt, ast.Assign) and tag and tag.group(1) in TAGGED):
+            continue
+        sites = [
+            j
+            for j, node in enumerate(ast.walk(stmt.value))
+            if (isinstance(node, ast.BinOp) and isinstance(node.op, ast.Add | ast.Sub))
+            or (isinstance(node, ast.UnaryOp) and isinstance(node.op, ast.USub))
+        ]
+        for site in [None, *sites]:
+            mutant = copy.deepcopy(tree)
+            target = next(n for n in mutant.body if isinstance(n, ast.FunctionDef) and n.name == "paper_law").body[i]
+            if site is None:
+                target.value = ast.UnaryOp(op=ast.USub(), operand=target.value)
+            else:
+                node = list(ast.walk(target.value))[site]
+                if isinstance(node, ast.UnaryOp):
+                    node.op = ast.UAdd()
+                else:
+                    node.op = ast.Sub() if isinstance(node.op, ast.Add) else ast.Add()
+            ast.fix_missing_locations(mutant)
+            namespace = {}
+            exec(compile(mutant, "<laws mutant>", "exec"), namespace)
+            yield f"({tag.group(1)}) line {stmt.lineno} site {site}", namespace["paper_law"]
+
+
+def test_every_sign_flip_in_the_papers_laws_breaks_the_identity():
+    mutants = list(sign_mutants())
+    assert {label[1:3] for label, _ in mutants} == set(TAGGED)  # every tagged equation was found and mutated
+    cases = list(paper_law_cases(5, seed=4))
+    survivors = []
+    for label, law in mutants:
+        ctrl = AdaptiveBackstepping(P, BacksteppingConfig(law="paper"))
+        ctrl._law = law
+        if all(
+            math.isclose(*paper_lyapunov_rate(ctrl, zeta, zd, ref, x)[:2], rel_tol=1e-6, abs_tol=1e-6)
+            for zeta, zd, ref, x in cases
+        ):
+            survivors.append(label)
+    assert survivors == []
 
 
 def lyapunov_rate(ctrl, plant_variant, zeta, zd, ref, x):
@@ -60,13 +183,13 @@ def lyapunov_rate(ctrl, plant_variant, zeta, zd, ref, x):
     tracking = z1 * z1d + P.m11(a) * z2 * z2d + 0.5 * m11_dot * z2**2 + z3 * z3d + varpi(a) * z4 * z4d
     tracking += 0.5 * varpi_dot * z4**2
     error = x - ctrl.true_state
-    parameters = float(np.sum(error * out.x_dot / ctrl._gamma))
+    parameters = float(np.sum(error * out.x_dot / ctrl.gains))
     target = -(cfg.c1 * z1**2 + cfg.c2 * z2**2 + cfg.c3 * z3**2 + cfg.c4 * z4**2)
     return tracking + parameters, target, 0.5 * m11_dot * z2**2 + 0.5 * varpi_dot * z4**2
 
 
 def test_full_regressor_gives_exact_lyapunov_decrease_on_the_full_model():
-    ctrl = AdaptiveBackstepping(P, BacksteppingConfig(regressor="full"))
+    ctrl = AdaptiveBackstepping(P, BacksteppingConfig(law="full"))
     ref = RampHeading(rate_rad_s=0.4)
     for zeta, zd, _, rng in random_states(200, seed=1):
         x = ctrl.true_state * rng.uniform(0.3, 1.7, len(ctrl.true_state))
@@ -74,9 +197,9 @@ def test_full_regressor_gives_exact_lyapunov_decrease_on_the_full_model():
         assert rate == pytest.approx(target, rel=1e-7, abs=1e-7)
 
 
-def test_paper_design_on_paper_model_decreases_up_to_the_terms_it_neglects():
-    # The paper treats m11 and varpi as constants: its V_dot is -sum c z^2 plus 1/2 m11_dot z2^2 + 1/2 varpi_dot z4^2.
-    ctrl = AdaptiveBackstepping(P, BacksteppingConfig(regressor="paper"))
+def test_weighted_law_on_paper_model_decreases_up_to_the_terms_it_neglects():
+    # Ours treats m11 and varpi in V as constants: V_dot is -sum c z^2 plus 1/2 m11_dot z2^2 + 1/2 varpi_dot z4^2.
+    ctrl = AdaptiveBackstepping(P, BacksteppingConfig(law="weighted"))
     ref = RampHeading(rate_rad_s=0.4)
     for zeta, zd, _, rng in random_states(200, seed=2):
         x = ctrl.true_state.copy()
@@ -89,7 +212,7 @@ def test_paper_design_on_paper_model_decreases_up_to_the_terms_it_neglects():
 
 def test_flipping_the_tilt_sign_is_caught_by_the_identity():
     # The same check fails for the sign error the issue warns about (heading-loop signs copied to the tilt loop).
-    ctrl = AdaptiveBackstepping(P, BacksteppingConfig(regressor="full"))
+    ctrl = AdaptiveBackstepping(P, BacksteppingConfig(law="full"))
     ref = RampHeading(rate_rad_s=0.4)
     original = ctrl.output
 

@@ -1,12 +1,12 @@
 """Many MuJoCo episodes stepped together (mujoco.batch), estimator and controller vectorised in numpy.
 
-The same equations as estimator.py, controllers/backstepping.py (paper regressors) and
-mixer.py, one numpy operation for all N episodes; a test checks that the results equal the
+The same equations as estimator.py and mixer.py, one numpy operation for all N episodes, and
+the backstepping laws of controllers/laws.py called on columns (one per episode); a test checks that the results equal the
 same episodes run one at a time by runner.run_episode. Only per-episode summaries are kept
 (no traces), so memory does not grow with the episode length.
 
-Supported: the backstepping family with the paper regressors (backstepping,
-backstepping-fixed, backstepping-safe) and LQR; ideal sensors; per-episode initial tilt,
+Supported: the backstepping family with the paper regressors (the paper's law and ours:
+backstepping, -weighted, -fixed, -safe, -normalised) and LQR; ideal sensors; per-episode initial tilt,
 rider mass, CoM height, ground friction and gain scale; the payload event.
 """
 
@@ -30,7 +30,8 @@ VARIABLES = {
     "com_height_factor": "pendulum CoM height scale [-] (inertia about the CoM unchanged)",
     "alpha0_deg": "initial tilt [deg]",
     "friction": "wheel-ground friction coefficient [-]",
-    "gain_scale": "scale on the tilt gains c3, c4 [-]",
+    "gain_scale": "scale on the tilt gains c3, c4 [-] (c3 c4 scales by its square)",
+    "initial_fraction": "initial estimates as a fraction of their true values [-]",
 }
 
 
@@ -47,6 +48,7 @@ class Variant:
     alpha0_deg: float | None = None  # None: the scenario's
     friction: float | None = None  # None: the scenario's / the MJCF's
     gain_scale: float = 1.0
+    initial_fraction: float | None = None  # None: the scenario's / the controller's
 
 
 def variant_model(base: mujoco.MjModel, v: Variant, scenario_friction: float | None) -> mujoco.MjModel:
@@ -69,16 +71,16 @@ def _copy(m: mujoco.MjModel) -> mujoco.MjModel:
 def make_variant_controller(name: str, p, scenario: Scenario, v: Variant):
     """The controller an episode of this variant uses (tilt gains scaled by gain_scale)."""
     overrides = dict(scenario.controller)
-    if v.gain_scale != 1.0 and name == "lqr":
+    if name == "lqr" and (v.gain_scale != 1.0 or v.initial_fraction is not None):
         raise BatchError(
-            "gain_scale scales the backstepping tilt gains c3, c4; LQR has none (vary its weights instead)"
+            "gain_scale and initial_fraction act on the backstepping tilt gains and estimates; LQR has neither"
         )
     if v.gain_scale != 1.0:
-        from controllers import BacksteppingConfig
-
-        base = BacksteppingConfig()
-        overrides["c3"] = overrides.get("c3", base.c3) * v.gain_scale
-        overrides["c4"] = overrides.get("c4", base.c4) * v.gain_scale
+        base = catalog.backstepping_config(name, overrides)
+        overrides["c3"] = base.c3 * v.gain_scale
+        overrides["c4"] = base.c4 * v.gain_scale
+    if v.initial_fraction is not None:
+        overrides["initial_fraction"] = v.initial_fraction
     return catalog.make_controller(name, p, overrides)
 
 
@@ -92,44 +94,43 @@ def variant_scenario(scenario: Scenario, v: Variant) -> Scenario:
 
 
 class _VectorBackstepping:
-    """AdaptiveBackstepping (paper regressors) over N episodes: x has shape (N, 8)."""
+    """AdaptiveBackstepping over N episodes: the same law function (controllers/laws.py) on columns."""
 
     def __init__(self, ctrls: list[AdaptiveBackstepping]):
         cfg = ctrls[0].config
-        if cfg.regressor != "paper":
-            raise BatchError("the batched runner implements the paper regressors only")
+        if cfg.law == "full":
+            raise BatchError("the batched runner implements the paper and weighted laws (paper regressors) only")
+        self.law = ctrls[0]._law
         self.c = {k: np.array([getattr(c.config, k) for c in ctrls]) for k in ("c1", "c2", "c3", "c4", "leakage")}
         self.adapt = np.array([c.config.adapt for c in ctrls])
         self.bounds = np.array([c.config.bounds for c in ctrls])
         self.freeze = np.array([c.freeze_on_saturation for c in ctrls])
-        self.gamma = np.stack([c._gamma for c in ctrls])
+        self.gains = np.stack([c.gains for c in ctrls]).T  # (k, N): gains[i] is one column
         self.x0 = np.stack([c.initial_state() for c in ctrls])
         self.floor = np.stack([c._floor for c in ctrls])
-        self.inertia = ctrls[0]._inertia_indices()
+        self.inertia = ctrls[0].inertia_indices()
 
     def output(self, zeta, zeta_dot, ref, x):
         c = self.c
-        theta, alpha = zeta[:, 0], zeta[:, 2]
-        omega, v, alpha_dot = zeta_dot[:, 0], zeta_dot[:, 1], zeta_dot[:, 2]
-        s, co = np.sin(alpha), np.cos(alpha)
-        z1 = theta - ref.theta[0]
-        x2d = ref.theta[1] - c["c1"] * z1
-        z2 = omega - x2d
-        x2d_dot = ref.theta[2] - c["c1"] * (omega - ref.theta[1])
-        z3 = alpha - ref.alpha[0]
-        x4d = ref.alpha[1] - c["c3"] * z3
-        z4 = alpha_dot - x4d
-        x4d_dot = ref.alpha[2] - c["c3"] * (alpha_dot - ref.alpha[1])
-        phi_h = (s * co * alpha_dot * omega, omega, x2d_dot)
-        tau1 = x[:, 0] * phi_h[0] + x[:, 1] * phi_h[1] + x[:, 2] * phi_h[2] - z1 - c["c2"] * z2
-        phi_t = (-np.tan(alpha), -s * omega * omega, s * alpha_dot * alpha_dot, -v, x4d_dot)
-        acc = x[:, 3] * phi_t[0]
-        for i in range(1, 5):
-            acc = acc + x[:, 3 + i] * phi_t[i]
-        tau2 = -(acc - z3 - c["c4"] * z4)
-        grad = np.stack([-p * z2 for p in phi_h] + [-p * z4 for p in phi_t], axis=1)
-        x_dot = self.gamma * grad
-        x_dot[~self.adapt] = 0.0
+        alpha = zeta[:, 2]
+        tau1, tau2, x_dot, _ = self.law(
+            c["c1"],
+            c["c2"],
+            c["c3"],
+            c["c4"],
+            self.gains,
+            zeta[:, 0],
+            zeta_dot[:, 0],
+            zeta_dot[:, 1],
+            alpha,
+            zeta_dot[:, 2],
+            np.sin(alpha),
+            np.cos(alpha),
+            ref.theta,
+            ref.alpha,
+            x.T,
+        )
+        x_dot = np.stack(x_dot, axis=1)
         leak = self.adapt & (c["leakage"] != 0)
         x_dot[leak] -= c["leakage"][leak, None] * (x[leak] - self.x0[leak])
         return tau1, tau2, x_dot
@@ -161,7 +162,14 @@ class _VectorLqr:
         return x
 
 
-SUPPORTED = ("backstepping", "backstepping-safe", "backstepping-fixed", "lqr")
+SUPPORTED = (
+    "backstepping",
+    "backstepping-weighted",
+    "backstepping-safe",
+    "backstepping-fixed",
+    "backstepping-normalised",
+    "lqr",
+)
 
 
 def check_supported(scenario: Scenario, controller: str) -> None:
@@ -169,7 +177,7 @@ def check_supported(scenario: Scenario, controller: str) -> None:
     if controller not in SUPPORTED:
         raise BatchError(
             f"controller {controller!r}: the batched runner implements {', '.join(SUPPORTED)} "
-            "(the paper regressors and LQR)"
+            "(the paper and weighted laws with the paper regressors, and LQR)"
         )
     if not scenario.sensors.ideal:
         raise BatchError("the batched runner supports ideal sensors only (scenario has [sensors] noise)")

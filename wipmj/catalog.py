@@ -12,12 +12,23 @@ from wipmj import analytic
 from wipmj.model import WipParams
 
 DESCRIPTIONS = {
-    "backstepping": "paper-faithful adaptive backstepping (paper regressors, no safeguards)",
-    "backstepping-safe": "paper regressors + estimate bounds, leakage and adaptation frozen under saturation",
-    "backstepping-full": "adaptive backstepping with regressors exact for the full model",
-    "backstepping-fixed": "same backstepping, adaptation off, exact (paper-model) parameters",
-    "backstepping-speed": "paper-faithful backstepping + outer speed loop setting alpha_d (not in the paper)",
+    "backstepping": "the paper's adaptive backstepping, eqs. (19)-(30), (39)-(50) as printed (typos fixed)",
+    "backstepping-weighted": "ours: paper regressors, Lyapunov function weighted by m11 and varpi",
+    "backstepping-safe": "the paper's law + estimate bounds, leakage and adaptation frozen under saturation",
+    "backstepping-full": "ours: the weighted law with regressors exact for the full model",
+    "backstepping-fixed": "the paper's law, adaptation off, exact (paper-model) parameters",
+    "backstepping-speed": "the paper's law + an outer speed loop setting alpha_d (not in the paper)",
+    "backstepping-normalised": "the paper's law with per-parameter adaptation gains scaled to each parameter",
     "lqr": "LQR on the linearised full model for tilt and speed, PD on heading",
+}
+# What each backstepping controller sets on top of BacksteppingConfig() (the paper's law).
+VARIANTS = {
+    "backstepping": {},
+    "backstepping-weighted": {"law": "weighted", "c4": 30.0, "gamma_tilt": 5.0},
+    "backstepping-safe": {"bounds": True, "leakage": 0.05, "freeze_on_saturation": True},
+    "backstepping-full": {"law": "full", "c4": 30.0, "gamma_heading": 0.05, "gamma_tilt": 0.002},
+    "backstepping-fixed": {"adapt": False, "initial_fraction": 1.0},
+    "backstepping-normalised": {"normalised_gains": True, "gamma_heading": 0.05, "gamma_tilt": 0.01},
 }
 CONTROLLERS = tuple(DESCRIPTIONS)
 
@@ -47,11 +58,10 @@ def make_controller(name: str, p: WipParams, overrides: dict | None = None):
     if name == "backstepping-speed":
         inner = make_controller("backstepping", p, overrides)
         return SpeedLoop(inner, name=name)
-    base = {
-        "backstepping": {},
-        "backstepping-safe": {"bounds": True, "leakage": 0.05, "freeze_on_saturation": True},
-        "backstepping-full": {"regressor": "full", "gamma_heading": 0.05, "gamma_tilt": 0.002},
-        "backstepping-fixed": {"adapt": False, "initial_fraction": 1.0},
-    }[name]
-    config = dataclasses.replace(BacksteppingConfig(), **{**base, **(overrides or {})})
-    return AdaptiveBackstepping(p, config, name=name)
+    return AdaptiveBackstepping(p, backstepping_config(name, overrides), name=name)
+
+
+def backstepping_config(name: str, overrides: dict | None = None) -> BacksteppingConfig:
+    """The configuration of a backstepping controller by name, with a scenario's overrides."""
+    base = VARIANTS["backstepping" if name == "backstepping-speed" else name]
+    return dataclasses.replace(BacksteppingConfig(), **{**base, **(overrides or {})})

@@ -69,6 +69,7 @@ SCHEMA: dict[str, dict[str, tuple[str, object]]] = {
         "gamma_heading": ("nonneg", None),
         "gamma_tilt": ("nonneg", None),
         "initial_fraction": ("nonneg", None),
+        "normalised_gains": ("bool", None),
         "bounds": ("bool", None),
         "leakage": ("nonneg", None),
         "freeze_on_saturation": ("bool", None),

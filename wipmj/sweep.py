@@ -41,6 +41,16 @@ class SweepError(ValueError):
     """A sweep specification that cannot be used."""
 
 
+# Values a variable accepts: (smallest, description); factors and gains must be positive.
+MINIMUM = {
+    "rider_mass_factor": (0.0, "> 0"),
+    "com_height_factor": (0.0, "> 0"),
+    "friction": (0.0, "> 0"),
+    "gain_scale": (0.0, "> 0"),
+    "initial_fraction": (0.0, ">= 0 (0: estimates start at zero)"),
+}
+
+
 def parse_spec(text: str) -> tuple[str, tuple]:
     """KEY=SPEC -> (key, spec); SPEC is uniform:LO,HI | grid:LO,HI,K | choice:A,B,... | a number."""
     if "=" not in text:
@@ -51,10 +61,7 @@ def parse_spec(text: str) -> tuple[str, tuple]:
     kind, _, args = spec.partition(":")
     try:
         if not args:
-            value = float(spec)
-            if not math.isfinite(value):
-                raise ValueError
-            return key, ("fixed", value)
+            kind, args = "fixed", spec
         nums = [float(a) for a in args.split(",")]
     except ValueError:
         raise SweepError(
@@ -62,6 +69,12 @@ def parse_spec(text: str) -> tuple[str, tuple]:
         ) from None
     if not all(math.isfinite(x) for x in nums):
         raise SweepError(f"--vary {text!r}: values must be finite")
+    lowest, accepted = MINIMUM.get(key, (-math.inf, "any number"))
+    bounds = nums[:2] if kind == "grid" else nums
+    if any(x < lowest or (x == lowest and key != "initial_fraction") for x in bounds):
+        raise SweepError(f"--vary {text!r}: {key} must be {accepted}")
+    if kind == "fixed" and len(nums) == 1:
+        return key, ("fixed", nums[0])
     if kind == "uniform" and len(nums) == 2 and nums[0] <= nums[1]:
         return key, ("uniform", nums[0], nums[1])
     if kind == "grid" and len(nums) == 3 and nums[0] <= nums[1] and nums[2] >= 1 and nums[2] == int(nums[2]):
