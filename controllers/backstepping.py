@@ -50,9 +50,9 @@ class BacksteppingConfig:
     freeze_on_saturation: bool = False  # stop adapting while a wheel saturates
 
 
-def varpi(p, alpha: float) -> float:
+def varpi(p, alpha):
     """The tilt inertia of the paper model, varpi(a) = m22 m33 / (M L cos a) - M L cos a [kg m]."""
-    c = math.cos(alpha)
+    c = np.cos(alpha)
     return p.m22 * p.m33 / (p.m23 * c) - p.m23 * c
 
 
@@ -115,11 +115,15 @@ class AdaptiveBackstepping:
         """Estimates at initial_fraction of the true values."""
         return self._x0.copy()
 
-    def true_parameters(self, alpha: float) -> np.ndarray:
-        """What the estimates estimate, at tilt alpha: m11(alpha) and varpi(alpha) vary with it."""
-        x = self.true_state.copy()
+    def true_parameters(self, alpha):
+        """What the estimates estimate at tilt alpha (a float or an array of n tilts: shape (k,) or (k, n)).
+
+        m11(alpha) and varpi(alpha) vary with the tilt; the paper treats them as constants.
+        """
+        a = np.asarray(alpha, dtype=float)
+        x = np.broadcast_to(self.true_state.reshape((-1,) + (1,) * a.ndim), self.true_state.shape + a.shape).copy()
         if self.config.law != "full":
-            x[2], x[7] = self.params.m11(alpha), varpi(self.params, alpha)
+            x[2], x[7] = self.params.m11(a), varpi(self.params, a)
         return x
 
     def project(self, x: np.ndarray) -> np.ndarray:
@@ -155,33 +159,47 @@ class AdaptiveBackstepping:
             xs,
         )
 
-    def lyapunov_parts(self, alpha: float, z, xs) -> tuple[float, float]:
+    def lyapunov_parts(self, alpha, z, x, truth_alpha=None):
         """(V_heading, V_tilt) with the parameter terms of the adapted estimates (docs/controller.md).
 
         Paper law: V2 = 1/2 z1^2 + 1/2 z2^2 + (sum_i th1~_i^2 / Gamma_i + m11~^2 / gamma) / (2 m11)  (31),
         V4 likewise with varpi (51).  Weighted laws: 1/2 z1^2 + 1/2 m11 z2^2 + 1/2 sum x~_i^2 / Gamma_i, ...
-        th~ = th_hat - th, with m11 = m11(alpha) and varpi = varpi(alpha) at the current tilt.
+        x~ = x_hat - x with m11 = m11(alpha), varpi = varpi(alpha) at truth_alpha (default: alpha).
+        Floats, or arrays of n samples (alpha, z_i of shape (n,), x of shape (k, n)).
         """
         z1, z2, z3, z4 = z
+        a = np.asarray(alpha if truth_alpha is None else truth_alpha, dtype=float)
+        truth = self.true_parameters(a)
+        g = self.gains.reshape((-1,) + (1,) * a.ndim)
+        err = np.asarray(x, dtype=float) - truth
+        terms = np.where(g > 0, err**2 / np.where(g > 0, g, 1.0), 0.0)
         n = self.n_heading
-        err = np.asarray(xs) - self.true_parameters(alpha)
-        g = self.gains
-        adapted = g > 0
-        terms = np.where(adapted, err**2 / np.where(adapted, g, 1.0), 0.0)
-        heading, tilt = float(terms[:n].sum()), float(terms[n:].sum())
-        m11 = self.params.m11(alpha)
+        heading, tilt = terms[:n].sum(axis=0), terms[n:].sum(axis=0)
+        m11 = self.params.m11(a)
         if self.config.law == "full":  # varpi = p1 / cos a - p2 cos a
-            w = self.true_state[4] / math.cos(alpha) - self.true_state[5] * math.cos(alpha)
+            w = self.true_state[4] / np.cos(a) - self.true_state[5] * np.cos(a)
         else:
-            w = varpi(self.params, alpha)
+            w = varpi(self.params, a)
         if self.config.law == "paper":
             return 0.5 * (z1 * z1 + z2 * z2 + heading / m11), 0.5 * (z3 * z3 + z4 * z4 + tilt / w)
         return 0.5 * (z1 * z1 + m11 * z2 * z2 + heading), 0.5 * (z3 * z3 + w * z4 * z4 + tilt)
 
-    def lyapunov_at(self, zeta, zeta_dot, ref: Reference, x) -> tuple[float, float]:
-        """(V_heading, V_tilt) at a state (e.g. the true state of a recorded episode)."""
-        xs = list(x)
-        return self.lyapunov_parts(zeta[2], self._evaluate(zeta, zeta_dot, ref, xs)[3], xs)
+    def errors(self, zeta, zeta_dot, ref_theta, ref_alpha, x):
+        """(z1, z2, z3, z4) of the law at a state: floats, or arrays over samples (x of shape (k, n))."""
+        alpha = zeta[2]
+        return self._law(
+            *self._args,
+            zeta[0],
+            zeta_dot[0],
+            zeta_dot[1],
+            alpha,
+            zeta_dot[2],
+            np.sin(alpha),
+            np.cos(alpha),
+            ref_theta,
+            ref_alpha,
+            x,
+        )[3]
 
     def output(self, t: float, zeta: np.ndarray, zeta_dot: np.ndarray, ref: Reference, x: np.ndarray) -> Output:
         """tau = [tau1, tau2], adaptation law, Lyapunov value V_heading + V_tilt."""
@@ -190,4 +208,4 @@ class AdaptiveBackstepping:
         x_dot = np.array(x_dot)
         if self.config.leakage and self.config.adapt:
             x_dot -= self.config.leakage * (x - self._x0)
-        return Output((tau1, tau2), x_dot, sum(self.lyapunov_parts(zeta[2], z, xs)))
+        return Output((tau1, tau2), x_dot, float(sum(self.lyapunov_parts(zeta[2], z, xs))))

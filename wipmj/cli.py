@@ -265,12 +265,50 @@ def cmd_inspect(args) -> int:
     return EXIT_OK
 
 
+def cmd_claims(args) -> int:
+    """validate --suite claims: the paper's claims, each on every plant (docs/claims.md)."""
+    from wipmj import claims
+
+    for case in args.case or []:
+        if case not in claims.CLAIMS:
+            raise UsageError(f"unknown claim {case!r} in suite 'claims'; available: {', '.join(claims.CLAIMS)}")
+    if args.jobs < 1:
+        raise UsageError(f"--jobs {args.jobs}: expected an integer >= 1")
+    _check_positive(args.duration, "--duration", "a number of seconds > 0")
+    out = Path(args.out)
+    if (out / "report.json").exists() and not args.force:
+        raise UsageError(
+            f"--out {str(out)!r} already holds a report; pass --force to overwrite, or choose another --out"
+        )
+    if out.exists() and not out.is_dir():
+        raise UsageError(f"--out {str(out)!r} is not a directory")
+    json_path = _writable(args.json, "--json")
+    if args.model:
+        from wipmj import model
+
+        model.load_model(args.model)
+    out.mkdir(parents=True, exist_ok=True)
+    if not os.access(out, os.W_OK):
+        raise UsageError(f"--out {str(out)!r} is not writable")
+    long_s = 3 * args.duration if args.duration else None
+    report = claims.run(out, args.model, args.jobs, args.case, args.duration, long_s)
+    write_json(out / "report.json", report)
+    write_text(out / "report.md", claims.markdown(report))
+    if json_path:
+        write_json(json_path, report)
+    print(claims.table(report))
+    print(f"report: {out / 'report.md'}, {out / 'report.json'}; figures in {out / 'figures'}")
+    return EXIT_OK if report["passed"] else EXIT_CHECK_FAILED
+
+
 def cmd_validate(args) -> int:
     from wipmj import validate
     from wipmj.plots import plot_episodes, plot_gaps
 
+    if args.suite == "claims":
+        return cmd_claims(args)
     if args.suite not in validate.SUITES:
-        raise UsageError(f"unknown suite {args.suite!r}; available: {', '.join(validate.SUITES)}")
+        raise UsageError(f"unknown suite {args.suite!r}; available: {', '.join(validate.SUITES)}, claims")
     known = validate.case_names(args.suite)
     for case in args.case or []:
         if case not in known:
@@ -525,8 +563,19 @@ def build_parser() -> argparse.ArgumentParser:
         "report.json, report.md, figures and the MCAP log of every episode to --out.",
         epilog="Exit codes: 0 all checks passed, 1 a check failed, 2 usage or input error.",
     )
-    va.add_argument("--suite", default="default", metavar="NAME", help="suite: default, ci, paper (default: default)")
-    va.add_argument("--case", action="append", metavar="SCENARIO/CONTROLLER", help="run only this case (repeatable)")
+    va.add_argument(
+        "--suite",
+        default="default",
+        metavar="NAME",
+        help="suite: default, ci, paper, or claims (the paper's claims about its own law, docs/claims.md) "
+        "(default: default)",
+    )
+    va.add_argument(
+        "--case",
+        action="append",
+        metavar="SCENARIO/CONTROLLER",
+        help="run only this case (repeatable); with --suite claims, a claim id such as theorem1-lyapunov",
+    )
     va.add_argument("--model", metavar="PATH", help="MJCF file (default: models/wip.xml)")
     va.add_argument("--out", default="validate-out", metavar="DIR", help="report directory (default: validate-out)")
     va.add_argument("--force", action="store_true", help="overwrite an earlier report in --out")
@@ -544,7 +593,12 @@ def build_parser() -> argparse.ArgumentParser:
         help="episodes run in parallel (default: number of CPUs)",
     )
     va.add_argument("--log-rate", type=float, default=100.0, metavar="HZ", help="MCAP sample rate (default 100 Hz)")
-    va.add_argument("--duration", type=float, metavar="S", help="override every scenario's duration [s]")
+    va.add_argument(
+        "--duration",
+        type=float,
+        metavar="S",
+        help="override every scenario's duration [s] (claims: the long runs take 3 x S, else 60 s)",
+    )
     va.set_defaults(func=cmd_validate)
 
     sw = sub.add_parser(
@@ -615,6 +669,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the console script."""
     from wipmj.batch import BatchError
+    from wipmj.claims import ClaimsError
     from wipmj.mcaplog import LogError
     from wipmj.model import ModelError
     from wipmj.rerun_view import RerunError
@@ -625,7 +680,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return args.func(args)
-    except (UsageError, ModelError, ScenarioError, LogError, BatchError, SweepError, RerunError) as exc:
+    except (UsageError, ModelError, ScenarioError, LogError, BatchError, SweepError, RerunError, ClaimsError) as exc:
         print(f"wipmj {args.command}: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
     except KeyboardInterrupt:

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import re
 import tomllib
 from pathlib import Path
 
@@ -221,5 +222,16 @@ def reference_trajectory(sc: Scenario):
 
 
 def replace_duration(sc: Scenario, duration_s: float) -> Scenario:
-    """The same scenario with another duration [s]."""
-    return dataclasses.replace(sc, duration_s=duration_s)
+    """The same scenario with another duration [s]; its source text (logged with the run) says so too."""
+    lines = sc.source_text.splitlines()
+    top = next((i for i, line in enumerate(lines) if line.lstrip().startswith("[")), len(lines))
+    setting = f"duration_s = {duration_s!r}  # overridden for this run"
+    for i in range(top):
+        if re.match(r"\s*duration_s\s*=", lines[i]):
+            lines[i] = setting
+            break
+    else:
+        lines.insert(0, setting)
+    text = "\n".join(lines) + "\n"
+    assert parse(text, sc.source).duration_s == duration_s  # the logged text is the scenario as run
+    return dataclasses.replace(sc, duration_s=duration_s, source_text=text)
