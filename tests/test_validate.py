@@ -7,6 +7,7 @@ import pytest
 
 from wipmj import catalog, plants, validate
 from wipmj.cli import main
+from wipmj.plants import PLANTS
 
 QUICK = ["--suite", "paper", "--jobs", "2", "--log-rate", "50"]  # full 20 s: the RMS criteria are defined over it
 
@@ -39,7 +40,7 @@ def test_quick_suite_passes_and_writes_the_report(quick_report):
     assert all({"name", "passed", "detail", "row"} == set(c) for c in case["checks"])
     assert (out / "report.md").read_text().startswith("# wipmj validate")
     assert (out / "gaps.png").stat().st_size > 5000 and (out / case["figure"]).exists()
-    assert len(list((out / "logs").glob("*.mcap"))) == 3
+    assert len(list((out / "logs").glob("*.mcap"))) == 3 * len(validate.SUITES["paper"]["paper"])  # per plant
 
 
 def test_existing_report_is_not_overwritten(quick_report, capsys):
@@ -104,12 +105,12 @@ def test_resume_reuses_finished_episodes(tmp_path):
     assert main(args) in (0, 1)
     first = json.loads((out / "report.json").read_text())
     saved = sorted((out / "episodes").glob("*.npz"))
-    assert len(saved) == 3
+    assert len(saved) == 6  # two cases (the paper's law and ours) on three plants
     (out / "report.json").unlink()  # as if killed before the report was written ...
     saved[0].unlink()  # ... with one episode unfinished
     assert main([*args, "--resume"]) in (0, 1)
     again = json.loads((out / "report.json").read_text())
-    assert again["resumed_episodes"] == 2
+    assert again["resumed_episodes"] == 5
     assert again["cases"][0]["plants"] == first["cases"][0]["plants"]
     assert again["cases"][0]["gaps"] == first["cases"][0]["gaps"]
     assert again["model_sha256"] == first["model_sha256"] and len(again["cases"][0]["rerun"]["commands"]) == 3
@@ -131,9 +132,13 @@ def test_validate_a_variant_robot_end_to_end(variant_path, tmp_path):
 
 @pytest.mark.slow
 def test_default_suite_findings(tmp_path):
-    """The full default suite (45 episodes, ~2.5 min on 2 cores): run with `pytest -m slow`."""
+    """The full default suite (60 episodes, ~1 min on 2 cores): run with `pytest -m slow`."""
     out = tmp_path / "default"
     assert main(["validate", "--jobs", "2", "--out", str(out)]) == 1
     report = json.loads((out / "report.json").read_text())
-    failed = [c["name"] for c in report["cases"] if not c["passed"]]
-    assert failed == ["low-friction/lqr"]  # LQR saturates and falls on mu = 0.05; documented as a finding
+    failed = {c["name"] for c in report["cases"] if not c["passed"]}
+    # The two documented findings (README): LQR saturates and falls on mu = 0.05, and the paper's law
+    # with exact parameters (adaptation off) starts at twice the effort of half-estimates and touches the limit.
+    assert failed == {"low-friction/lqr", "paper/backstepping-fixed"}
+    fixed = next(c for c in report["cases"] if c["name"] == "paper/backstepping-fixed")
+    assert [k["name"] for k in fixed["checks"] if not k["passed"]] == [f"{p}: within motor limit" for p in PLANTS]

@@ -1,8 +1,8 @@
 """Many MuJoCo episodes stepped together (mujoco.batch), estimator and controller vectorised in numpy.
 
 The same equations as estimator.py and mixer.py, one numpy operation for all N episodes, and
-the backstepping laws of controllers/laws.py called on columns (one per episode); a test checks that the results equal the
-same episodes run one at a time by runner.run_episode. Only per-episode summaries are kept
+the backstepping laws of controllers/laws.py called on columns (one per episode); a test checks
+that the results equal the same episodes run one at a time by runner.run_episode. Only per-episode summaries are kept
 (no traces), so memory does not grow with the episode length.
 
 Supported: the backstepping family with the paper regressors (the paper's law and ours:

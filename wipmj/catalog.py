@@ -28,7 +28,7 @@ VARIANTS = {
     "backstepping-safe": {"bounds": True, "leakage": 0.05, "freeze_on_saturation": True},
     "backstepping-full": {"law": "full", "c4": 30.0, "gamma_heading": 0.05, "gamma_tilt": 0.002},
     "backstepping-fixed": {"adapt": False, "initial_fraction": 1.0},
-    "backstepping-normalised": {"normalised_gains": True, "gamma_heading": 0.05, "gamma_tilt": 0.01},
+    "backstepping-normalised": {"normalised_gains": True, "gamma_heading": 0.5, "gamma_tilt": 0.1},
 }
 CONTROLLERS = tuple(DESCRIPTIONS)
 

@@ -38,11 +38,11 @@ def scenario_seed(name: str) -> int:
     return scenario.load(name).run["seed"]
 
 
-CONTROLLERS_DEFAULT = ("backstepping", "backstepping-fixed", "lqr")
+CONTROLLERS_DEFAULT = ("backstepping", "backstepping-weighted", "backstepping-fixed", "lqr")
 SUITES = {
     "default": {s: CONTROLLERS_DEFAULT for s in ("paper", "payload", "push", "noisy-sensors", "low-friction")},
     "ci": {"paper": ("backstepping", "lqr"), "payload": ("backstepping", "lqr")},
-    "paper": {"paper": ("backstepping",)},
+    "paper": {"paper": ("backstepping", "backstepping-weighted")},  # the paper's law and ours
 }
 
 # Criteria (docs/validation.md gives the reasoning for each number).
