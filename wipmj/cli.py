@@ -542,7 +542,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--controller",
         default="backstepping",
         metavar="NAME",
-        help="controller (default backstepping, the paper-faithful form); list below",
+        help="controller (default backstepping, the paper's law as printed); list below",
     )
     run.add_argument("--model", metavar="PATH", help="MJCF file (default: models/wip.xml)")
     run.add_argument("--duration", type=float, metavar="S", help="override the scenario duration [s]")
