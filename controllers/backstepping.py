@@ -160,29 +160,21 @@ class AdaptiveBackstepping:
         )
 
     def lyapunov_parts(self, alpha, z, x, truth_alpha=None):
-        """(V_heading, V_tilt) with the parameter terms of the adapted estimates (docs/controller.md).
+        """(V_heading, V_tilt) with the parameter terms of the adapted estimates (laws.lyapunov, docs/controller.md).
 
-        Paper law: V2 = 1/2 z1^2 + 1/2 z2^2 + (sum_i th1~_i^2 / Gamma_i + m11~^2 / gamma) / (2 m11)  (31),
-        V4 likewise with varpi (51).  Weighted laws: 1/2 z1^2 + 1/2 m11 z2^2 + 1/2 sum x~_i^2 / Gamma_i, ...
-        x~ = x_hat - x with m11 = m11(alpha), varpi = varpi(alpha) at truth_alpha (default: alpha).
-        Floats, or arrays of n samples (alpha, z_i of shape (n,), x of shape (k, n)).
+        m11 = m11(a) and varpi = varpi(a) at a = truth_alpha (default: alpha).  Floats, or arrays of n
+        samples (alpha, z_i of shape (n,), x of shape (k, n)).
         """
-        z1, z2, z3, z4 = z
-        a = np.asarray(alpha if truth_alpha is None else truth_alpha, dtype=float)
-        truth = self.true_parameters(a)
-        g = self.gains.reshape((-1,) + (1,) * a.ndim)
-        err = np.asarray(x, dtype=float) - truth
-        terms = np.where(g > 0, err**2 / np.where(g > 0, g, 1.0), 0.0)
-        n = self.n_heading
-        heading, tilt = terms[:n].sum(axis=0), terms[n:].sum(axis=0)
+        a = alpha if truth_alpha is None else truth_alpha
         m11 = self.params.m11(a)
-        if self.config.law == "full":  # varpi = p1 / cos a - p2 cos a
+        if self.config.law == "full":  # varpi = p1 / cos a - p2 cos a with the true p1, p2
             w = self.true_state[4] / np.cos(a) - self.true_state[5] * np.cos(a)
         else:
             w = varpi(self.params, a)
-        if self.config.law == "paper":
-            return 0.5 * (z1 * z1 + z2 * z2 + heading / m11), 0.5 * (z3 * z3 + z4 * z4 + tilt / w)
-        return 0.5 * (z1 * z1 + m11 * z2 * z2 + heading), 0.5 * (z3 * z3 + w * z4 * z4 + tilt)
+        i_m11, i_w = (-1, -1) if self.config.law == "full" else (2, 7)
+        return laws.lyapunov(
+            self.config.law == "paper", *z, x, self.true_state, self.gains, self.n_heading, m11, w, i_m11, i_w
+        )
 
     def errors(self, zeta, zeta_dot, ref_theta, ref_alpha, x):
         """(z1, z2, z3, z4) of the law at a state: floats, or arrays over samples (x of shape (k, n))."""

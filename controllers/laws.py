@@ -104,7 +104,16 @@ def weighted_law(c1, c2, c3, c4, gain, theta, omega, v, alpha, alpha_dot, s, c, 
     # Our h2 = theta2^T Psi2 with the opposite sign convention: varpi alpha_ddot + h2 = -tau2.
     phi_t = (-s / c, -s * omega * omega, s * alpha_dot * alpha_dot, -v, x4d_dot)
     tau2 = -(x[3] * phi_t[0] + x[4] * phi_t[1] + x[5] * phi_t[2] + x[6] * phi_t[3] + x[7] * phi_t[4] - z3 - c4 * z4)
-    x_dot = tuple(-gain[i] * phi_h[i] * z2 for i in range(3)) + tuple(-gain[3 + i] * phi_t[i] * z4 for i in range(5))
+    x_dot = (
+        -gain[0] * phi_h[0] * z2,
+        -gain[1] * phi_h[1] * z2,
+        -gain[2] * phi_h[2] * z2,
+        -gain[3] * phi_t[0] * z4,
+        -gain[4] * phi_t[1] * z4,
+        -gain[5] * phi_t[2] * z4,
+        -gain[6] * phi_t[3] * z4,
+        -gain[7] * phi_t[4] * z4,
+    )
     return tau1, tau2, x_dot, (z1, z2, z3, z4)
 
 
@@ -137,13 +146,81 @@ def full_law(c1, c2, c3, c4, gain, theta, omega, v, alpha, alpha_dot, s, c, ref_
         alpha_dot,
         (alpha_dot - v / radius) / c,
     )
-    h2 = x[4] * phi_t[0]
-    for i in range(1, 8):
-        h2 = h2 + x[4 + i] * phi_t[i]
+    h2 = (
+        x[4] * phi_t[0]
+        + x[5] * phi_t[1]
+        + x[6] * phi_t[2]
+        + x[7] * phi_t[3]
+        + x[8] * phi_t[4]
+        + x[9] * phi_t[5]
+        + x[10] * phi_t[6]
+        + x[11] * phi_t[7]
+    )
     tau2 = -(h2 - z3 - c4 * z4) / (1.0 + x[12] / c)
     x_dot = (
-        tuple(-gain[i] * phi_h[i] * z2 for i in range(4))
-        + tuple(-gain[4 + i] * phi_t[i] * z4 for i in range(8))
-        + (-gain[12] * tau2 / c * z4,)
+        -gain[0] * phi_h[0] * z2,
+        -gain[1] * phi_h[1] * z2,
+        -gain[2] * phi_h[2] * z2,
+        -gain[3] * phi_h[3] * z2,
+        -gain[4] * phi_t[0] * z4,
+        -gain[5] * phi_t[1] * z4,
+        -gain[6] * phi_t[2] * z4,
+        -gain[7] * phi_t[3] * z4,
+        -gain[8] * phi_t[4] * z4,
+        -gain[9] * phi_t[5] * z4,
+        -gain[10] * phi_t[6] * z4,
+        -gain[11] * phi_t[7] * z4,
+        -gain[12] * tau2 / c * z4,
     )
     return tau1, tau2, x_dot, (z1, z2, z3, z4)
+
+
+def lyapunov(paper, z1, z2, z3, z4, x, true_state, gain, n_heading, m11, w, i_m11, i_w):
+    """(V_heading, V_tilt) of a backstepping law, with the parameter terms of the adapted estimates.
+
+    Paper law (paper=True): V2 = 1/2 z1^2 + 1/2 z2^2 + (sum th1~_i^2 / Gamma_i + m11~^2 / gamma) / (2 m11) (31),
+    V4 likewise with varpi (51).  Ours: 1/2 z1^2 + 1/2 m11 z2^2 + 1/2 sum x~_i^2 / Gamma_i, and for the tilt.
+    x~ = x_hat - x_true; the true m11 and varpi are m11, w (at the current tilt): entries i_m11, i_w of
+    x (-1: none, the full law's parameters are constants).  Floats, or arrays over samples (x[i] arrays).
+    """
+    heading = 0.0 * z1
+    tilt = 0.0 * z1
+    for i in range(len(gain)):
+        if gain[i] > 0.0:
+            if i == i_m11:
+                e = x[i] - m11
+            elif i == i_w:
+                e = x[i] - w
+            else:
+                e = x[i] - true_state[i]
+            if i < n_heading:
+                heading = heading + e * e / gain[i]
+            else:
+                tilt = tilt + e * e / gain[i]
+    if paper:
+        return 0.5 * (z1 * z1 + z2 * z2 + heading / m11), 0.5 * (z3 * z3 + z4 * z4 + tilt / w)
+    return 0.5 * (z1 * z1 + m11 * z2 * z2 + heading), 0.5 * (z3 * z3 + w * z4 * z4 + tilt)
+
+
+def lqr_law(k, p, m11, kp, kd, theta, omega, v, alpha, alpha_dot, ref_theta, ref_alpha, v_d):
+    """LQR baseline (controllers/lqr.py): tau2 = -K [alpha - alpha_d, alpha_dot - alpha_dot_d, v - v_d],
+    tau1 = m11 (theta_dd_d - kp e - kd e_dot); returns (tau1, tau2, x^T P x / 2)."""
+    e = theta - ref_theta[0]
+    e_dot = omega - ref_theta[1]
+    tau1 = m11 * (ref_theta[2] - kp * e - kd * e_dot)
+    x0, x1, x2 = alpha - ref_alpha[0], alpha_dot - ref_alpha[1], v - v_d
+    tau2 = -(k[0] * x0 + k[1] * x1 + k[2] * x2)
+    quad = 0.0
+    xs = (x0, x1, x2)
+    for i in range(3):
+        for j in range(3):
+            quad += xs[i] * p[i, j] * xs[j]
+    return tau1, tau2, 0.5 * quad
+
+
+def speed_filter(k_v, w_f, alpha_max, v_d, v, a, a_dot, a_ddot):
+    """Outer speed loop (controllers/speed_loop.py): raw tilt command clip(k_v (v_d - v)) through a
+    critically damped third-order filter; returns (a_dot, a_ddot, a_dddot)."""
+    raw = min(alpha_max, max(-alpha_max, k_v * (v_d - v)))
+    a_dddot = w_f**3 * (raw - a) - 3 * w_f**2 * a_dot - 3 * w_f * a_ddot
+    return a_dot, a_ddot, a_dddot

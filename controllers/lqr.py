@@ -12,6 +12,7 @@ import dataclasses
 import numpy as np
 import scipy.linalg
 
+from controllers import laws
 from controllers.base import Output
 from controllers.reference import Reference
 
@@ -53,11 +54,21 @@ class Lqr:
         return x
 
     def output(self, t: float, zeta: np.ndarray, zeta_dot: np.ndarray, ref: Reference, x: np.ndarray) -> Output:
-        """tau2 = -K x_lqr; tau1 by heading PD; Lyapunov value x^T P x / 2 of the LQR part."""
+        """tau2 = -K x_lqr; tau1 by heading PD; Lyapunov value x^T P x / 2 of the LQR part (laws.lqr_law)."""
         cfg = self.config
-        e = zeta[0] - ref.theta[0]
-        e_dot = zeta_dot[0] - ref.theta[1]
-        tau1 = self.m11 * (ref.theta[2] - cfg.kp_heading * e - cfg.kd_heading * e_dot)
-        x_lqr = np.array([zeta[2] - ref.alpha[0], zeta_dot[2] - ref.alpha[1], zeta_dot[1] - ref.v_d])
-        tau2 = -float(self.K @ x_lqr)
-        return Output(np.array([tau1, tau2]), np.zeros(0), 0.5 * float(x_lqr @ self._P @ x_lqr))
+        tau1, tau2, lyap = laws.lqr_law(
+            self.K,
+            self._P,
+            self.m11,
+            cfg.kp_heading,
+            cfg.kd_heading,
+            zeta[0],
+            zeta_dot[0],
+            zeta_dot[1],
+            zeta[2],
+            zeta_dot[2],
+            ref.theta,
+            ref.alpha,
+            ref.v_d,
+        )
+        return Output((float(tau1), float(tau2)), np.zeros(0), float(lyap))

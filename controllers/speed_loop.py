@@ -16,6 +16,7 @@ import dataclasses
 
 import numpy as np
 
+from controllers import laws
 from controllers.base import Output
 from controllers.reference import Reference
 
@@ -51,10 +52,8 @@ class SpeedLoop:
     def output(self, t: float, zeta: np.ndarray, zeta_dot: np.ndarray, ref: Reference, x: np.ndarray) -> Output:
         """Inner law with the filtered tilt reference; filter dynamics appended to x_dot."""
         cfg = self.config
-        a, a_dot, a_ddot = x[self._k :]
-        raw = float(np.clip(cfg.k_v * (ref.v_d - zeta_dot[1]), -cfg.alpha_max, cfg.alpha_max))
-        w = cfg.w_f
-        a_dddot = w**3 * (raw - a) - 3 * w**2 * a_dot - 3 * w * a_ddot
-        inner_ref = Reference(theta=ref.theta, alpha=np.array([a, a_dot, a_ddot, a_dddot]), v_d=ref.v_d)
+        a, a_dot, a_ddot = x[self._k :].tolist()
+        _, _, a_dddot = laws.speed_filter(cfg.k_v, cfg.w_f, cfg.alpha_max, ref.v_d, zeta_dot[1], a, a_dot, a_ddot)
+        inner_ref = Reference(theta=ref.theta, alpha=(a, a_dot, a_ddot, a_dddot), v_d=ref.v_d)
         out = self.inner.output(t, zeta, zeta_dot, inner_ref, x[: self._k])
         return Output(out.tau, np.concatenate([out.x_dot, [a_dot, a_ddot, a_dddot]]), out.lyapunov)

@@ -60,14 +60,14 @@ def test_fault_mechanics():
     )
     y0, y1 = [0.1] * 14, [0.2] * 14
     assert f.sensors(0.5, y0) == y0
-    assert f.sensors(1.0, y0) == y0 and f.sensors(1.2, y1) == y0  # frozen at the fault's start
+    assert list(f.sensors(1.0, y0)) == y0 and list(f.sensors(1.2, y1)) == y0  # frozen at the fault's start
     assert f.sensors(1.6, y1) == y1
     assert [f.delayed(float(i), 0.0)[0] for i in range(1, 5)] == [0.0, 0.0, 1.0, 2.0]
     assert f.motor_output(0.0, 4.0, 4.0) == (4.0, 1.0)
     z = Faults({"sensor_fault": {"t_s": 0.0, "duration_s": 1.0, "mode": "zero"}}, 1e-3).sensors(0.1, y1)
     assert z[3] == 1.0 and sum(z) == 1.0
     b = Faults({"imu_bias_step": {"t_s": 1.0, "pitch_deg": 0.0, "gyro_rad_s": 0.5}}, 1e-3)
-    assert b.sensors(0.5, y0) == y0 and b.sensors(1.5, y0)[:3] == [0.6, 0.6, 0.6]
+    assert b.sensors(0.5, y0) == y0 and list(b.sensors(1.5, y0)[:3]) == [0.6, 0.6, 0.6]
 
 
 class NanAfter:

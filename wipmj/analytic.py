@@ -18,6 +18,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from numba.extending import register_jitable
 
 from wipmj.model import WipParams
 from wipmj.rolling import wheel_rate_rows
@@ -89,6 +90,75 @@ def bias(p: WipParams, zeta: np.ndarray, zeta_dot: np.ndarray, variant: str = "f
     return coriolis + friction + gravity
 
 
+def coefficients(p: WipParams) -> tuple:
+    """(R, D, L, M L, K, B, g, m11(0), m22, m33, armature): what accel_terms needs, as plain floats."""
+    return (p.R, p.D, p.L, p.m23, p.K, p.B, p.g, p.m11_upright, p.m22, p.m33, p.armature)
+
+
+@register_jitable
+def accel_terms(full, prm, alpha, omega, v, alpha_dot, tau_l, tau_r, force_forward, force_lateral):
+    """zeta_ddot = M1^-1 (B1 tau + Q_push - V1 z_dot - F1 - G1) in plain floats (prm: coefficients()).
+
+    force_forward [N]: a horizontal force along the heading at the pendulum CoM, generalized force
+    F [0, 1, L cos(alpha)] (docs/model.md); force_lateral [N]: one to its left, whose only
+    generalized force is the yaw torque F L sin(alpha).  M1 is block-diagonal, yaw apart from (v, alpha).
+    """
+    R, D, L, ML, K, b, g, m11_0, m22, m33, a = prm
+    s, c = math.sin(alpha), math.cos(alpha)
+    h = D / (2 * R)
+    # Wheel rates the motors and friction act through (relative to the body in the full model).
+    rel_l = -h * omega + v / R - (alpha_dot if full else 0.0)
+    rel_r = h * omega + v / R - (alpha_dot if full else 0.0)
+    drive_l, drive_r = tau_l - b * rel_l, tau_r - b * rel_r
+    f_yaw = h * (drive_r - drive_l) - 2 * K * s * c * alpha_dot * omega + force_lateral * L * s
+    f_fwd = (drive_l + drive_r) / R + ML * s * alpha_dot**2 + force_forward
+    f_tilt = K * s * c * omega**2 + ML * g * s + force_forward * L * c
+    m11, m23 = m11_0 + K * s * s, ML * c
+    if full:
+        f_yaw -= ML * s * v * omega
+        f_fwd += ML * s * omega**2
+        f_tilt -= drive_l + drive_r
+        m11 += 2 * a * h * h
+        m22 += 2 * a / R**2
+        m23 -= 2 * a / R
+        m33 += 2 * a
+    det = m22 * m33 - m23 * m23
+    return f_yaw / m11, (m33 * f_fwd - m23 * f_tilt) / det, (m22 * f_tilt - m23 * f_fwd) / det
+
+
+@register_jitable
+def rk4_step(full, prm, x, tau_l, tau_r, force_forward, force_lateral, h):
+    """One RK4 step of length h of x = [zeta, zeta_dot] with the torques and forces held; a new array."""
+    k = np.empty((4, 6))
+    xi = x.copy()
+    for stage in range(4):
+        if stage > 0:
+            w = h if stage == 3 else 0.5 * h
+            for i in range(6):
+                xi[i] = x[i] + w * k[stage - 1, i]
+        acc = accel_terms(full, prm, xi[2], xi[3], xi[4], xi[5], tau_l, tau_r, force_forward, force_lateral)
+        k[stage, 0], k[stage, 1], k[stage, 2] = xi[3], xi[4], xi[5]
+        k[stage, 3], k[stage, 4], k[stage, 5] = acc[0], acc[1], acc[2]
+    out = np.empty(6)
+    for i in range(6):
+        out[i] = x[i] + h / 6.0 * (k[0, i] + 2 * k[1, i] + 2 * k[2, i] + k[3, i])
+    return out
+
+
+@register_jitable
+def rolling_sensors(R, D, x, y) -> None:
+    """The sensors of the ideal rolling robot at x = [zeta, zeta_dot], into y (accelerometer left at zero)."""
+    theta, s, alpha, omega, v, alpha_dot = x[0], x[1], x[2], x[3], x[4], x[5]
+    sa, ca = math.sin(alpha), math.cos(alpha)
+    ct, st, ch, sh = math.cos(theta / 2), math.sin(theta / 2), math.cos(alpha / 2), math.sin(alpha / 2)
+    h = D / (2 * R)
+    y[0], y[1], y[2] = -omega * sa, alpha_dot, omega * ca
+    y[3], y[4], y[5], y[6] = ct * ch, -st * sh, ct * sh, st * ch  # Rz(theta) Ry(alpha) as (w, x, y, z)
+    y[7], y[8] = s / R - theta * h - alpha, s / R + theta * h - alpha
+    y[9], y[10] = -h * omega + v / R - alpha_dot, h * omega + v / R - alpha_dot
+    y[11], y[12], y[13] = 0.0, 0.0, 0.0
+
+
 def accel(
     p: WipParams,
     zeta: np.ndarray,
@@ -97,40 +167,22 @@ def accel(
     variant: str = "full",
     force_forward: float = 0.0,
 ) -> np.ndarray:
-    """Forward dynamics zeta_ddot = M1^-1 (B1 tau + Q_push - V1 z_dot - F1 - G1).
+    """Forward dynamics zeta_ddot = M1^-1 (B1 tau + Q_push - V1 z_dot - F1 - G1) (accel_terms).
 
-    force_forward [N]: a horizontal force along the heading at the pendulum CoM, whose
-    generalized force is Q_push = F [0, 1, L cos(alpha)] (docs/model.md).
-
-    Same equations as mass_matrix/bias/input_map, in plain floats for the plants' RK4
-    (a test checks the two agree): M1 is block-diagonal, yaw apart from (v, alpha).
+    Same equations as mass_matrix/bias/input_map (a test checks the two agree).
     """
     _check(variant)
-    full = variant == "full"
-    alpha = zeta[2]
     omega, v, alpha_dot = zeta_dot
-    tau_l, tau_r = tau_wheels
-    s, c = math.sin(alpha), math.cos(alpha)
-    R, h, ML, K, b = p.R, p.D / (2 * p.R), p.m23, p.K, p.B
-    # Wheel rates the motors and friction act through (relative to the body in the full model).
-    rel_l = -h * omega + v / R - (alpha_dot if full else 0.0)
-    rel_r = h * omega + v / R - (alpha_dot if full else 0.0)
-    drive_l, drive_r = tau_l - b * rel_l, tau_r - b * rel_r
-    f_yaw = h * (drive_r - drive_l) - 2 * K * s * c * alpha_dot * omega
-    f_fwd = (drive_l + drive_r) / R + ML * s * alpha_dot**2
-    f_tilt = K * s * c * omega**2 + ML * p.g * s
-    if force_forward:
-        f_fwd += force_forward
-        f_tilt += force_forward * p.L * c
-    m11, m22, m23, m33 = p.m11(alpha), p.m22, ML * c, p.m33
-    if full:
-        f_yaw -= ML * s * v * omega
-        f_fwd += ML * s * omega**2
-        f_tilt -= drive_l + drive_r
-        a = p.armature
-        m11 += 2 * a * h * h
-        m22 += 2 * a / R**2
-        m23 -= 2 * a / R
-        m33 += 2 * a
-    det = m22 * m33 - m23 * m23
-    return np.array([f_yaw / m11, (m33 * f_fwd - m23 * f_tilt) / det, (m22 * f_tilt - m23 * f_fwd) / det])
+    acc = accel_terms(
+        variant == "full",
+        coefficients(p),
+        zeta[2],
+        omega,
+        v,
+        alpha_dot,
+        tau_wheels[0],
+        tau_wheels[1],
+        force_forward,
+        0.0,
+    )
+    return np.array(acc)

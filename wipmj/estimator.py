@@ -12,7 +12,22 @@ from __future__ import annotations
 
 import math
 
+from numba.extending import register_jitable
+
 from wipmj import rolling
+from wipmj.rolling import yaw_pitch
+
+
+@register_jitable
+def estimate(R: float, y, offset_phi: float, offset_alpha: float):
+    """(theta_wrapped, s, alpha, omega, v, alpha_dot) from one sensor vector (sensors.py layout)."""
+    theta_wrapped, alpha = yaw_pitch(y[3:7])
+    mean_phi = 0.5 * (y[7] + y[8])
+    gx, gy, gz = y[0], y[1], y[2]
+    sa, ca = math.sin(alpha), math.cos(alpha)
+    s = R * (mean_phi - offset_phi) + R * (alpha - offset_alpha)
+    v = R * 0.5 * (y[9] + y[10]) + R * gy
+    return theta_wrapped, s, alpha, -sa * gx + ca * gz, v, gy
 
 
 class Estimator:
@@ -26,18 +41,15 @@ class Estimator:
 
     def update(self, y) -> tuple[tuple, tuple]:
         """(zeta, zeta_dot) from one sensor vector (sequence in the sensors.py layout)."""
-        theta_wrapped, alpha = rolling.yaw_pitch(y[3:7])
-        mean_phi = 0.5 * (y[7] + y[8])
         if self._offset is None:
-            self._offset = (mean_phi, alpha)
-            self._yaw = rolling.YawUnwrap(theta_wrapped, _nearest_turn(theta_wrapped, self.theta0))
-        gx, gy, gz = y[0], y[1], y[2]
-        sa, ca = math.sin(alpha), math.cos(alpha)
-        s = self.R * (mean_phi - self._offset[0]) + self.R * (alpha - self._offset[1])
-        v = self.R * 0.5 * (y[9] + y[10]) + self.R * gy
-        return (self._yaw(theta_wrapped), s, alpha), (-sa * gx + ca * gz, v, gy)
+            theta_wrapped, alpha = yaw_pitch(y[3:7])
+            self._offset = (0.5 * (y[7] + y[8]), alpha)
+            self._yaw = rolling.YawUnwrap(theta_wrapped, nearest_turn(theta_wrapped, self.theta0))
+        theta_wrapped, s, alpha, omega, v, alpha_dot = estimate(self.R, y, *self._offset)
+        return (self._yaw(theta_wrapped), s, alpha), (omega, v, alpha_dot)
 
 
-def _nearest_turn(wrapped: float, theta0: float) -> float:
+@register_jitable
+def nearest_turn(wrapped: float, theta0: float) -> float:
     """The continuous heading equal to `wrapped` modulo 2 pi that is nearest theta0."""
     return wrapped + 2 * math.pi * round((theta0 - wrapped) / (2 * math.pi))

@@ -9,7 +9,41 @@ from __future__ import annotations
 import collections
 import math
 
+import numpy as np
+from numba.extending import register_jitable
+
 from wipmj import sensors
+
+
+@register_jitable
+def imu_bias(y, gyro_rad_s: float, pitch_rad: float) -> None:
+    """An IMU bias step, in place: the same offset on each gyro axis and an AHRS pitch error."""
+    y[0] += gyro_rad_s
+    y[1] += gyro_rad_s
+    y[2] += gyro_rad_s
+    if pitch_rad != 0.0:
+        sensors.pitch_offset(y, pitch_rad)
+
+
+@register_jitable
+def dropout(y) -> None:
+    """Readings drop to zero (orientation to the identity), in place."""
+    y[:] = 0.0
+    y[3] = 1.0
+
+
+@register_jitable
+def motor_output(left: bool, factor: float, tau_l: float, tau_r: float) -> tuple[float, float]:
+    """What a weak (factor < 1) or dead (factor 0) motor on one wheel delivers."""
+    if left:
+        return tau_l * factor, tau_r
+    return tau_l, tau_r * factor
+
+
+@register_jitable
+def control_decimation(rate_hz: float, dt: float, default: int) -> int:
+    """Control period in physics steps after a rate drop to rate_hz."""
+    return max(default, int(round(1.0 / (rate_hz * dt))))
 
 
 class Faults:
@@ -31,24 +65,23 @@ class Faults:
     def sensors(self, t: float, y: list) -> list:
         """IMU bias step, then dropout (readings 0, identity orientation) or freeze (reading at the fault's start)."""
         if self.bias and t >= self.bias["t_s"]:
-            y = list(y)
-            g = self.bias["gyro_rad_s"]
-            y[0], y[1], y[2] = y[0] + g, y[1] + g, y[2] + g
-            if self.bias["pitch_deg"]:
-                y[3:7] = sensors.pitch_offset(y[3:7], math.radians(self.bias["pitch_deg"]))
+            y = np.array(y, dtype=float)
+            imu_bias(y, self.bias["gyro_rad_s"], math.radians(self.bias["pitch_deg"]))
         s = self.sensor
         if s and s["t_s"] <= t < s["t_s"] + s["duration_s"]:
             if s["mode"] == "zero":
-                return [0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0] + [0.0] * (len(y) - 7)
+                y = np.array(y, dtype=float)
+                dropout(y)
+                return y
             if self._held is None:
-                self._held = list(y)
+                self._held = np.array(y, dtype=float)
             return self._held
         return y
 
     def decimation(self, t: float, default: int) -> int:
         """Control period in physics steps, lengthened after a rate drop."""
         if self.rate and t >= self.rate["t_s"]:
-            return max(default, int(round(1.0 / (self.rate["control_rate_hz"] * self.dt))))
+            return control_decimation(self.rate["control_rate_hz"], self.dt, default)
         return default
 
     def delayed(self, tau_l: float, tau_r: float) -> tuple[float, float]:
@@ -62,10 +95,7 @@ class Faults:
         """What a weak (factor < 1) or dead (factor 0) motor delivers."""
         m = self.motor
         if m and t >= m["t_s"]:
-            if m["wheel"] == "left":
-                tau_l *= m["torque_factor"]
-            else:
-                tau_r *= m["torque_factor"]
+            return motor_output(m["wheel"] == "left", m["torque_factor"], tau_l, tau_r)
         return tau_l, tau_r
 
     def forces(self, k: int, plant) -> None:

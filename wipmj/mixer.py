@@ -6,6 +6,22 @@ tau1 = D (tau_r - tau_l) / (2R) [N m] and tau2 = (tau_l + tau_r) / R [N].
 
 from __future__ import annotations
 
+from numba.extending import register_jitable
+
+
+@register_jitable
+def to_wheels(R: float, D: float, tau1: float, tau2: float) -> tuple[float, float]:
+    """Unsaturated (tau_l, tau_r) [N m] for the generalized torques."""
+    common = 0.5 * R * tau2
+    diff = R * tau1 / D
+    return common - diff, common + diff
+
+
+@register_jitable
+def saturate(lim: float, tau_l: float, tau_r: float) -> tuple[float, float, bool, bool]:
+    """Clip each wheel to +-lim; returns (tau_l, tau_r, left_saturated, right_saturated)."""
+    return max(-lim, min(lim, tau_l)), max(-lim, min(lim, tau_r)), abs(tau_l) > lim, abs(tau_r) > lim
+
 
 class Mixer:
     """Maps generalized torques to wheel torques and clips each wheel at the motor limit."""
@@ -15,9 +31,7 @@ class Mixer:
 
     def to_wheels(self, tau1: float, tau2: float) -> tuple[float, float]:
         """Unsaturated (tau_l, tau_r) [N m] for the generalized torques."""
-        common = 0.5 * self.R * tau2
-        diff = self.R * tau1 / self.D
-        return common - diff, common + diff
+        return to_wheels(self.R, self.D, tau1, tau2)
 
     def to_generalized(self, tau_l: float, tau_r: float) -> tuple[float, float]:
         """(tau1 [N m], tau2 [N]) produced by the wheel torques."""
@@ -25,5 +39,4 @@ class Mixer:
 
     def saturate(self, tau_l: float, tau_r: float) -> tuple[float, float, bool, bool]:
         """Clip each wheel to +-tau_max; returns (tau_l, tau_r, left_saturated, right_saturated)."""
-        lim = self.tau_max
-        return (max(-lim, min(lim, tau_l)), max(-lim, min(lim, tau_r)), abs(tau_l) > lim, abs(tau_r) > lim)
+        return saturate(self.tau_max, tau_l, tau_r)

@@ -71,8 +71,7 @@ class MujocoPlant:
         self._sensor_order = sensors.sensordata_columns(mj_model)
         wheel_bodies = [mujoco.mj_name2id(mj_model, mujoco.mjtObj.mjOBJ_BODY, w) for w in model.WHEELS]
         self._friction_geoms = model.ground_and_wheel_geoms(mj_model)
-        self._wheel_geoms = [g for g in self._friction_geoms if mj_model.geom_bodyid[g] in wheel_bodies]
-        self._geom_wheel = {g: i for i, g in enumerate(self._wheel_geoms)}
+        self._wheel_bodies = wheel_bodies
         # What payload and friction events change, to restore at every reset.
         self._base = (
             mj_model.body_mass[self._body],
@@ -178,16 +177,9 @@ class MujocoPlant:
         return q, v
 
     def wheel_normal_forces(self) -> np.ndarray:
-        """Sum of contact normal forces on each wheel collider [N]."""
-        out = np.zeros(2)
-        f = np.zeros(6)
-        for i in range(self.data.ncon):
-            c = self.data.contact[i]
-            for g in (c.geom1, c.geom2):
-                if g in self._geom_wheel:
-                    mujoco.mj_contactForce(self.model, self.data, i, f)
-                    out[self._geom_wheel[g]] += f[0]
-        return out
+        """Vertical contact force on each wheel during the last step [N] (cfrc_ext, world z: the normal
+        force on flat ground; MuJoCo computes it because the model has an accelerometer)."""
+        return self.data.cfrc_ext[self._wheel_bodies, 5].copy()
 
 
 class AnalyticPlant:
@@ -200,6 +192,7 @@ class AnalyticPlant:
         self.variant = variant
         self.params = self._base_params = params
         self.dt = params.dt
+        self._prm = analytic.coefficients(params)
         self._x = np.zeros(6)
         self._xy = np.zeros(2)
         self._force = 0.0
@@ -210,52 +203,25 @@ class AnalyticPlant:
         self._x = np.concatenate([zeta, zeta_dot]).astype(float)
         self._xy = np.zeros(2)
         self.params = self._base_params  # undo payload and friction events of an earlier episode
+        self._prm = analytic.coefficients(self.params)
         self._force = 0.0
         self._lateral = 0.0
-        self._lateral = 0.0
-
-    def _f(self, x: np.ndarray, tau: np.ndarray) -> np.ndarray:
-        acc = analytic.accel(self.params, x[:3], x[3:], tau, self.variant, self._force)
-        if self._lateral:  # yaw torque of a lateral force at the CoM, through m11
-            acc[0] += self._lateral * self.params.L * math.sin(x[2]) / self.params.m11(x[2])
-        return np.concatenate([x[3:], acc])
 
     def step(self, tau_l: float, tau_r: float) -> None:
-        """One RK4 step of length dt with the torques held."""
-        tau = np.array([tau_l, tau_r])
-        h, x = self.dt, self._x
-        k1 = self._f(x, tau)
-        k2 = self._f(x + 0.5 * h * k1, tau)
-        k3 = self._f(x + 0.5 * h * k2, tau)
-        k4 = self._f(x + h * k3, tau)
-        self._x = x + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+        """One RK4 step of length dt with the torques held (analytic.rk4_step)."""
+        x = self._x
+        self._x = analytic.rk4_step(
+            self.variant == "full", self._prm, x, tau_l, tau_r, self._force, self._lateral, self.dt
+        )
         # Where the axle is on the floor (for the 3D views): trapezoid on v (cos theta, sin theta).
-        for state, w in ((x, 0.5 * h), (self._x, 0.5 * h)):
-            self._xy += w * state[4] * np.array([math.cos(state[0]), math.sin(state[0])])
+        for state in (x, self._x):
+            self._xy += 0.5 * self.dt * state[4] * np.array([math.cos(state[0]), math.sin(state[0])])
 
-    def sensor_vector(self) -> list[float]:
+    def sensor_vector(self) -> np.ndarray:
         """The sensors of the ideal rolling robot in this state (accelerometer left at zero)."""
-        p = self.params
-        theta, s, alpha, omega, v, alpha_dot = self._x.tolist()
-        sa, ca = math.sin(alpha), math.cos(alpha)
-        ct, st, ch, sh = math.cos(theta / 2), math.sin(theta / 2), math.cos(alpha / 2), math.sin(alpha / 2)
-        h = p.D / (2 * p.R)
-        return [
-            -omega * sa,
-            alpha_dot,
-            omega * ca,
-            ct * ch,
-            -st * sh,
-            ct * sh,
-            st * ch,  # Rz(theta) Ry(alpha) as (w, x, y, z)
-            s / p.R - theta * h - alpha,
-            s / p.R + theta * h - alpha,
-            -h * omega + v / p.R - alpha_dot,
-            h * omega + v / p.R - alpha_dot,
-            0.0,
-            0.0,
-            0.0,
-        ]
+        y = np.empty(sensors.SIZE)
+        analytic.rolling_sensors(self.params.R, self.params.D, self._x, y)
+        return y
 
     def truth(self) -> tuple[tuple, tuple]:
         """The integrated state."""
@@ -277,6 +243,7 @@ class AnalyticPlant:
         """Scale M and the pendulum inertias."""
         p = self.params
         self.params = dataclasses.replace(p, M=p.M * factor, Ixx=p.Ixx * factor, Iyy=p.Iyy * factor, Izz=p.Izz * factor)
+        self._prm = analytic.coefficients(self.params)
 
     def set_friction(self, mu: float) -> None:
         """Recorded only: the analytic model assumes rolling without slip."""

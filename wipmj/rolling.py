@@ -16,6 +16,7 @@ import math
 
 import mujoco
 import numpy as np
+from numba.extending import register_jitable
 
 from wipmj.model import FREE_JOINT, WHEELS, WipParams
 
@@ -50,6 +51,7 @@ def quat_yaw_pitch_roll(theta: float, alpha: float, roll: float = 0.0) -> np.nda
     return out
 
 
+@register_jitable
 def yaw_pitch(quat) -> tuple[float, float]:
     """(theta, alpha) of a unit quaternion (w, x, y, z), ZYX convention (the hot path needs no roll)."""
     w, x, y, z = quat[0], quat[1], quat[2], quat[3]
@@ -77,13 +79,20 @@ class YawUnwrap:
 
     def __call__(self, wrapped: float) -> float:
         """The continuous heading of this wrapped sample (assumes less than half a turn per sample)."""
-        jump = wrapped - self.prev
-        if jump > math.pi:
-            self.turns -= 2 * math.pi
-        elif jump < -math.pi:
-            self.turns += 2 * math.pi
+        self.turns = unwrap(self.prev, self.turns, wrapped)
         self.prev = wrapped
         return wrapped + self.turns
+
+
+@register_jitable
+def unwrap(prev: float, turns: float, wrapped: float) -> float:
+    """The whole turns to add to `wrapped` for a continuous heading, given the previous sample's."""
+    jump = wrapped - prev
+    if jump > math.pi:
+        return turns - 2 * math.pi
+    if jump < -math.pi:
+        return turns + 2 * math.pi
+    return turns
 
 
 def rolling_jacobian(p: WipParams, idx: Indices, nv: int, theta: float, alpha: float) -> np.ndarray:

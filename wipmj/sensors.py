@@ -10,11 +10,11 @@ Encoders measure the wheel angle relative to the body.
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import mujoco
 import numpy as np
-
-from wipmj import rolling
+from numba.extending import register_jitable
 
 GYRO, QUAT, ENC_POS, ENC_VEL, ACCEL = slice(0, 3), slice(3, 7), slice(7, 9), slice(9, 11), slice(11, 14)
 SIZE = 14
@@ -32,11 +32,30 @@ def sensordata_columns(m: mujoco.MjModel) -> list[int]:
     return cols
 
 
-def pitch_offset(quat, angle_rad: float) -> list[float]:
-    """The orientation quaternion with an extra pitch rotation (an AHRS pitch error) about the body y axis."""
-    out = np.zeros(4)
-    mujoco.mju_mulQuat(out, np.asarray(quat, dtype=float), rolling.quat_yaw_pitch_roll(0.0, angle_rad))
-    return out.tolist()
+@register_jitable
+def pitch_offset(y, angle_rad: float) -> None:
+    """Rotate the orientation quaternion y[3:7] by an extra pitch about the body y axis (an AHRS pitch
+    error), in place: q <- q (x) (cos a/2, 0, sin a/2, 0)."""
+    c, s = math.cos(0.5 * angle_rad), math.sin(0.5 * angle_rad)
+    w, x, yy, z = y[3], y[4], y[5], y[6]
+    y[3], y[4], y[5], y[6] = w * c - yy * s, x * c - z * s, w * s + yy * c, x * s + z * c
+
+
+@register_jitable
+def corrupt(y, normals, gyro_bias, gyro_noise, pitch_bias_deg, pitch_noise_deg, counts_per_rev, enc_rate_noise):
+    """Apply the noise of SensorNoise to the sensor vector y in place; normals: 6 standard normal draws
+    (3 gyro, 1 pitch, 2 encoder rates, in that order)."""
+    for i in range(3):
+        y[i] += gyro_bias + gyro_noise * normals[i]
+    pitch = math.radians(pitch_bias_deg + pitch_noise_deg * normals[3])
+    if pitch != 0.0:
+        pitch_offset(y, pitch)
+    if counts_per_rev:
+        step = 2 * math.pi / counts_per_rev
+        y[7] = np.round(y[7] / step) * step
+        y[8] = np.round(y[8] / step) * step
+    y[9] += enc_rate_noise * normals[4]
+    y[10] += enc_rate_noise * normals[5]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -67,16 +86,21 @@ class SensorModel:
 
     def corrupt(self, y):
         """Noisy copy of the sensor vector (the same object when the sensors are ideal)."""
-        n = self.noise
         if self._ideal:
             return y
+        n = self.noise
         y = np.array(y, dtype=float)
-        y[GYRO] += n.gyro_bias_rad_s + n.gyro_noise_rad_s * self.rng.standard_normal(3)
-        pitch = np.deg2rad(n.pitch_bias_deg + n.pitch_noise_deg * self.rng.standard_normal())
-        if pitch:
-            y[QUAT] = pitch_offset(y[QUAT], pitch)
-        if n.encoder_counts_per_rev:
-            step = 2 * np.pi / n.encoder_counts_per_rev
-            y[ENC_POS] = np.round(y[ENC_POS] / step) * step
-        y[ENC_VEL] += n.encoder_rate_noise_rad_s * self.rng.standard_normal(2)
-        return y.tolist()
+        corrupt(y, self.rng.standard_normal(6), *self.parameters())
+        return y
+
+    def parameters(self) -> tuple:
+        """The noise parameters in the order corrupt() takes them."""
+        n = self.noise
+        return (
+            n.gyro_bias_rad_s,
+            n.gyro_noise_rad_s,
+            n.pitch_bias_deg,
+            n.pitch_noise_deg,
+            n.encoder_counts_per_rev,
+            n.encoder_rate_noise_rad_s,
+        )
