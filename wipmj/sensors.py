@@ -88,7 +88,6 @@ class SensorModel:
         """Noisy copy of the sensor vector (the same object when the sensors are ideal)."""
         if self._ideal:
             return y
-        n = self.noise
         y = np.array(y, dtype=float)
         corrupt(y, self.rng.standard_normal(6), *self.parameters())
         return y
