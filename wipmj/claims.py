@@ -86,7 +86,7 @@ def plan(duration_s: float | None, long_s: float | None) -> list[Task]:
     return tasks
 
 
-def run_task(task: Task, model_path: str | None):
+def run_task(task: Task, model_path: str | None, engine: str = "auto"):
     """Worker: one episode of the paper's law (no logs)."""
     from wipmj import catalog, plants, scenario
     from wipmj.runner import run_episode
@@ -94,7 +94,7 @@ def run_task(task: Task, model_path: str | None):
     sc = scenario.replace_duration(scenario.load(task.scenario), task.duration_s)
     plant = plants.make_plant(task.plant, model_path, sc)
     ctrl = catalog.make_controller(CONTROLLER, plant.params, {**sc.controller, **dict(task.overrides)})
-    ep = run_episode(plant, ctrl, sc)
+    ep = run_episode(plant, ctrl, sc, engine=engine)
     ep.sensors, ep.qpos, ep.qvel, ep.normal_forces = (a[:0] for a in (ep.sensors, ep.qpos, ep.qvel, ep.normal_forces))
     return task, ep
 
@@ -408,6 +408,7 @@ def run(
     duration_s: float | None = None,
     long_s: float | None = None,
     progress=sys.stderr,
+    engine: str = "auto",
 ) -> dict:
     """Run every episode, evaluate the claims, write the figures; returns the report dictionary."""
     from wipmj import catalog, model, plants, scenario
@@ -418,7 +419,7 @@ def run(
     tty = progress is not None and progress.isatty()
     start = time.time()
     with concurrent.futures.ProcessPoolExecutor(max_workers=jobs) as pool:
-        futures = [pool.submit(run_task, t, model_path) for t in tasks]
+        futures = [pool.submit(run_task, t, model_path, engine) for t in tasks]
         for done, fut in enumerate(concurrent.futures.as_completed(futures), 1):
             task, ep = fut.result()
             episodes[(task.key, task.plant)] = ep

@@ -121,7 +121,7 @@ def cmd_run(args) -> int:
     sinks = episode_sinks(
         args.model, plant, ctrl, sc, mcap_path, args.log_rate, rrd_path, args.rerun, args.rerun_connect
     )
-    ep = run_episode(plant, ctrl, sc, progress=_progress(f"{sc.name} on {args.plant}"), sinks=sinks)
+    ep = run_episode(plant, ctrl, sc, progress=_progress(f"{sc.name} on {args.plant}"), sinks=sinks, engine=args.engine)
     summary = metrics.summarize(ep)
     for sink in sinks:
         sink.close(summary)
@@ -291,7 +291,7 @@ def cmd_claims(args) -> int:
     if not os.access(out, os.W_OK):
         raise UsageError(f"--out {str(out)!r} is not writable")
     long_s = 3 * args.duration if args.duration else None
-    report = claims.run(out, args.model, args.jobs, args.case, args.duration, long_s)
+    report = claims.run(out, args.model, args.jobs, args.case, args.duration, long_s, engine=args.engine)
     write_json(out / "report.json", report)
     write_text(out / "report.md", claims.markdown(report))
     if json_path:
@@ -338,7 +338,15 @@ def cmd_validate(args) -> int:
             old.unlink()
     try:
         report = validate.run_suite(
-            args.suite, out, args.model, args.jobs, args.case, args.log_rate, args.duration, resume=args.resume
+            args.suite,
+            out,
+            args.model,
+            args.jobs,
+            args.case,
+            args.log_rate,
+            args.duration,
+            resume=args.resume,
+            engine=args.engine,
         )
     except KeyboardInterrupt:
         kept = len(list((out / "episodes").glob("*.npz")))
@@ -499,6 +507,16 @@ def _trace_episode(sc, controller, model_path, params, path):
     return path
 
 
+def _engine_option(parser) -> None:
+    parser.add_argument(
+        "--engine",
+        default="auto",
+        choices=("auto", "compiled", "python"),
+        help="compiled: the episode loop in numba (built-in controllers, ~5x faster); python: the readable "
+        "reference loop; auto (default): compiled when the controller has a compiled form",
+    )
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser with every subcommand."""
     from wipmj import catalog, plants, scenario
@@ -553,6 +571,7 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--rrd", metavar="FILE", help="save a Rerun recording (open with: rerun FILE)")
     run.add_argument("--rerun", action="store_true", help="spawn a Rerun viewer and stream the episode live")
     run.add_argument("--rerun-connect", metavar="URL", help="stream to a running Rerun viewer at URL")
+    _engine_option(run)
     run.set_defaults(func=cmd_run)
 
     va = sub.add_parser(
@@ -599,6 +618,7 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="S",
         help="override every scenario's duration [s] (claims: the long runs take 3 x S, else 60 s)",
     )
+    _engine_option(va)
     va.set_defaults(func=cmd_validate)
 
     sw = sub.add_parser(
@@ -670,6 +690,7 @@ def main(argv: list[str] | None = None) -> int:
     """Entry point of the console script."""
     from wipmj.batch import BatchError
     from wipmj.claims import ClaimsError
+    from wipmj.engine import EngineError
     from wipmj.mcaplog import LogError
     from wipmj.model import ModelError
     from wipmj.rerun_view import RerunError
@@ -680,7 +701,17 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return args.func(args)
-    except (UsageError, ModelError, ScenarioError, LogError, BatchError, SweepError, RerunError, ClaimsError) as exc:
+    except (
+        UsageError,
+        ModelError,
+        ScenarioError,
+        LogError,
+        BatchError,
+        SweepError,
+        RerunError,
+        ClaimsError,
+        EngineError,
+    ) as exc:
         print(f"wipmj {args.command}: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
     except KeyboardInterrupt:

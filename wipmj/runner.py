@@ -17,7 +17,7 @@ import numpy as np
 from wipmj.estimator import Estimator
 from wipmj.faults import Faults
 from wipmj.mixer import Mixer
-from wipmj.plants import Plant
+from wipmj.plants import MujocoPlant, Plant
 from wipmj.scenario import Scenario, reference_trajectory
 from wipmj.sensors import SIZE as SENSOR_SIZE
 from wipmj.sensors import SensorModel
@@ -75,13 +75,30 @@ class _catch_sigint:
 BLOCK_S = 0.25  # sinks receive the recorded arrays in blocks of this much simulated time
 
 
-def run_episode(plant: Plant, controller, scenario: Scenario, progress=None, sinks=()) -> Episode:
+ENGINES = ("auto", "compiled", "python")
+
+
+def run_episode(plant: Plant, controller, scenario: Scenario, progress=None, sinks=(), engine: str = "auto") -> Episode:
     """Run one closed-loop episode; a fall or non-finite state ends it early with that status.
 
     Each sink's ``block(rec, start, stop)`` gets the recorded arrays every BLOCK_S of
     simulated time (encoding happens there, off the per-step path) and once more at the end.
-    Ctrl-C ends the episode as "interrupted" after the last complete step.
+    Ctrl-C ends the episode as "interrupted" after the last complete step (compiled engine:
+    after the last complete block).
+
+    engine: "python" runs the loop below, the readable reference; "compiled" runs the same
+    steps in wipmj.engine (built-in controllers only); "auto" picks compiled when it can.
     """
+    if engine not in ENGINES:
+        raise ValueError(f"unknown engine {engine!r}; choose from {', '.join(ENGINES)}")
+    if engine != "python":
+        from wipmj import engine as compiled_engine
+
+        if engine == "compiled" and not compiled_engine.supports(controller):
+            raise compiled_engine.EngineError(
+                f"controller {controller.name!r} cannot run compiled; use --engine python"
+            )
+        engine = "compiled" if compiled_engine.supports(controller) else "python"
     p = plant.params
     dt = plant.dt
     n = int(round(scenario.duration_s / dt))
@@ -138,6 +155,15 @@ def run_episode(plant: Plant, controller, scenario: Scenario, progress=None, sin
     xs = x.tolist()
     step_dt = decimation * dt
     interrupted = _catch_sigint()
+    if engine == "compiled":
+        try:
+            status, stop, flushed, x = _run_compiled(
+                plant, controller, scenario, p, n, base_decimation, record_every, sensor_model, faults,
+                buf, extra_buf, rec, sinks, block, progress, interrupted,
+            )  # fmt: skip
+        finally:
+            interrupted.restore()
+        return _finish(plant, controller, scenario, rec, sinks, status, stop, flushed, x, dt)
     try:
         for k in range(n):
             if interrupted:
@@ -217,6 +243,50 @@ def run_episode(plant: Plant, controller, scenario: Scenario, progress=None, sin
                 flushed = k + 1
     finally:
         interrupted.restore()
+    return _finish(plant, controller, scenario, rec, sinks, status, stop, flushed, x, dt)
+
+
+def _run_compiled(
+    plant, controller, scenario, p, n, decimation, record_every, sensor_model, faults, buf, extra_buf, rec,
+    sinks, block, progress, interrupted,
+):  # fmt: skip
+    """The loop of run_episode in wipmj.engine, a block of BLOCK_S at a time; (status, stop, flushed, x)."""
+    from wipmj import engine, model
+
+    comp = engine.Compiled(plant, controller, scenario, (p.R, p.D, p.tau_max), decimation, record_every,
+                           sensor_model, faults)  # fmt: skip
+    status, stop, k = "ok", n, 0
+    while k < n:
+        if interrupted:
+            status, stop = "interrupted", k
+            break
+        k1 = min(n, k + block)
+        code, at = comp.advance(k, k1, n, buf, extra_buf)
+        if code:
+            status, stop = ("diverged", "fell")[code - 1], at
+            break
+        for sink in sinks:
+            sink.block(rec, k, k1)
+        k = k1
+        if progress is not None:
+            progress(k, n)
+    flushed = k
+    # The plant's own bookkeeping, as the Python loop leaves it (the compiled loop moved its state in place).
+    payload_done = scenario.payload and stop >= int(round(scenario.payload["t_s"] / plant.dt))
+    if isinstance(plant, MujocoPlant):
+        st = comp.st
+        plant._yaw.prev, plant._yaw.turns, plant._s = st[engine.S_YAW_PREV], st[engine.S_TURNS], st[engine.S_S]
+        plant._steps = int(st[engine.S_STEPS])
+        plant._observe()
+        if payload_done:  # the compiled loop scaled the model's mass and inertia
+            plant.params = model.extract_params(plant.model)
+    elif payload_done:
+        plant.scale_body_mass(scenario.payload["mass_factor"])
+    return status, stop, flushed, comp.x
+
+
+def _finish(plant, controller, scenario, rec, sinks, status, stop, flushed, x, dt) -> Episode:
+    """Last block to the sinks, and the Episode of the recorded arrays up to stop."""
     for sink in sinks:
         if stop > flushed:
             sink.block(rec, flushed, stop)

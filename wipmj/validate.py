@@ -232,7 +232,7 @@ def run_one(task: dict) -> dict:
         plant = plants.make_plant(task["plant"], task["model"], sc)
         ctrl = catalog.make_controller(task["controller"], plant.params, sc.controller)
         sinks = episode_sinks(task["model"], plant, ctrl, sc, mcap_path=task["mcap"], log_rate=task["log_rate"])
-        ep = run_episode(plant, ctrl, sc, sinks=sinks)
+        ep = run_episode(plant, ctrl, sc, sinks=sinks, engine=task.get("engine", "auto"))
         summary = metrics.summarize(ep)
         for sink in sinks:
             sink.close(summary)
@@ -269,6 +269,7 @@ def run_suite(
     duration_s: float | None = None,
     progress=sys.stderr,
     resume: bool = False,
+    engine: str = "auto",
 ) -> dict:
     """Run every episode of the suite (in parallel), then build the report dictionary.
 
@@ -292,6 +293,7 @@ def run_suite(
                     "saved": str(saved / f"{stem}.npz"),
                     "log_rate": log_rate,
                     "duration_s": duration_s,
+                    "engine": engine,
                 }
             )
     results = {}

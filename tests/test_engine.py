@@ -1,0 +1,90 @@
+"""Two engines, one behaviour: the compiled loop (wipmj.engine) reproduces the Python reference loop."""
+
+import numpy as np
+import pytest
+
+from controllers.base import Output
+from wipmj import catalog, engine, metrics, plants, scenario
+from wipmj.runner import run_episode
+
+FIELDS = ("truth", "estimate", "reference", "tau_generalized", "tau_wheels", "saturated", "estimates", "lyapunov")
+EXTRAS = ("sensors", "normal_forces", "qpos", "qvel")
+
+
+class _Recorder:
+    """A sink that asks for the extras (sensors, contact forces, MuJoCo coordinates) every 7th step."""
+
+    log_every = 7
+
+    def block(self, rec, start, stop):
+        pass
+
+
+def both(sc, controller, plant_name):
+    eps = []
+    for name in ("python", "compiled"):
+        plant = plants.make_plant(plant_name, None, sc)
+        ctrl = catalog.make_controller(controller, plant.params, sc.controller)
+        eps.append(run_episode(plant, ctrl, sc, sinks=[_Recorder()], engine=name))
+    return eps
+
+
+def assert_same(a, b):
+    assert (a.status, a.n) == (b.status, b.n)
+    for field in FIELDS + EXTRAS:
+        x, y = getattr(a, field).astype(float), getattr(b, field).astype(float)
+        assert np.array_equal(np.isnan(x), np.isnan(y)), field
+        both_finite = ~np.isnan(x)
+        np.testing.assert_allclose(y[both_finite], x[both_finite], rtol=1e-9, atol=1e-12, err_msg=field)
+    sa, sb = metrics.summarize(a), metrics.summarize(b)
+    assert sa.keys() == sb.keys()
+    for key in ("status", "converged", "t_converge_s", "saturation_fraction"):
+        assert sa[key] == sb[key], key
+
+
+@pytest.mark.parametrize("plant_name", plants.PLANTS)
+@pytest.mark.parametrize("controller", catalog.CONTROLLERS)
+def test_every_controller_on_every_plant_is_the_same_on_both_engines(controller, plant_name):
+    assert_same(*both(scenario.replace_duration(scenario.load("paper"), 2.0), controller, plant_name))
+
+
+@pytest.mark.parametrize("name", scenario.builtin_names())
+def test_every_scenario_is_the_same_on_both_engines(name):
+    # Full length: every event and fault of the scenario happens (payload, push, kick at 5-8 s, faults).
+    sc = scenario.load(name)
+    for plant_name in ("mujoco", "paper"):
+        assert_same(*both(sc, "backstepping-safe" if name == "noisy-sensors" else "backstepping", plant_name))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", scenario.builtin_names())
+def test_full_matrix_scenario_controller_plant(name):
+    sc = scenario.load(name)
+    for controller in catalog.CONTROLLERS:
+        for plant_name in plants.PLANTS:
+            assert_same(*both(sc, controller, plant_name))
+
+
+class _Custom:
+    """A controller the compiled engine does not know (a user's own Python)."""
+
+    name, state_names, freeze_on_saturation = "custom", (), False
+
+    def initial_state(self):
+        return np.zeros(0)
+
+    def project(self, x):
+        return x
+
+    def output(self, t, zeta, zeta_dot, ref, x):
+        return Output((0.0, -200.0 * zeta[2] - 20.0 * zeta_dot[2]), np.zeros(0), 0.0)
+
+
+def test_a_controller_without_compiled_form_runs_on_the_python_engine():
+    sc = scenario.replace_duration(scenario.load("paper"), 0.2)
+    plant = plants.make_plant("full", None, sc)
+    assert not engine.supports(_Custom())
+    ep = run_episode(plant, _Custom(), sc)  # auto: the Python loop
+    assert ep.n == 200
+    with pytest.raises(engine.EngineError, match="cannot run compiled"):
+        run_episode(plant, _Custom(), sc, engine="compiled")
