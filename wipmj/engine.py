@@ -84,6 +84,9 @@ class EngineError(ValueError):
     """A controller or plant the compiled engine cannot run."""
 
 
+_TIME_OFFSET = None
+
+
 def _time_view(data: mujoco.MjData) -> np.ndarray:
     """A one-element array aliasing MjData.time (the compiled loop reads MuJoCo's reset from it).
 
@@ -91,6 +94,9 @@ def _time_view(data: mujoco.MjData) -> np.ndarray:
     struct is read in 512-byte steps from its start until the field is found (it is followed by
     the struct's pointers, so nothing past the struct is read); a second value confirms it.
     """
+    global _TIME_OFFSET
+    if _TIME_OFFSET is not None:
+        return np.ctypeslib.as_array((ctypes.c_double * 1).from_address(data._address + _TIME_OFFSET))
     marker, check, chunk = 1234.5678125, 8765.4321875, 512
     saved = data.time
     data.time = marker
@@ -103,6 +109,7 @@ def _time_view(data: mujoco.MjData) -> np.ndarray:
             data.time = check
             if view[0] == check:
                 data.time = saved
+                _TIME_OFFSET = address - data._address  # the same for every MjData of this MuJoCo
                 return view
             data.time = marker
     data.time = saved
@@ -489,3 +496,13 @@ class Compiled:
             self.true_state, self.lqr_k, self.lqr_p, self.y, self.held, normals, self.queue, buf, extra,
             *self.mj, *self.analytic,
         )  # fmt: skip
+
+
+@numba.njit(cache=True)
+def replay(madr, dadr, ctrl, act_l, act_r, tau):
+    """Open-loop replay of wheel torques (n, 2) from the current state: the physics work alone (benchmark)."""
+    for k in range(tau.shape[0]):
+        ctrl[act_l] = tau[k, 0]
+        ctrl[act_r] = tau[k, 1]
+        mj_step2(madr, dadr)
+        mj_step1(madr, dadr)
