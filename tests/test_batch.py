@@ -1,6 +1,7 @@
-"""Batched episodes (mujoco.batch, vectorised estimator and controller) equal single episodes."""
+"""Batched episodes (compiled episodes on threads) equal single episodes."""
 
 import dataclasses
+import json
 
 import pytest
 
@@ -44,10 +45,16 @@ def test_batch_equals_one_at_a_time(controller):
         assert [r["status"] for r in together].count("fell") == 1
 
 
-def test_batch_refuses_what_it_does_not_implement():
+def test_batch_refuses_what_it_cannot_build():
     with pytest.raises(batch.BatchError, match="LQR has neither"):
         batch.run_batch(scenario.load("paper"), "lqr", [batch.Variant(gain_scale=2.0)])
-    with pytest.raises(batch.BatchError, match="ideal sensors"):
-        batch.run_batch(scenario.load("noisy-sensors"), "backstepping", VARIANTS[:1])
-    with pytest.raises(batch.BatchError, match="paper and weighted laws"):
-        batch.run_batch(scenario.load("paper"), "backstepping-full", VARIANTS[:1])
+    with pytest.raises(batch.BatchError, match="unknown controller"):
+        batch.run_batch(scenario.load("paper"), "pid", VARIANTS[:1])
+
+
+def test_batch_runs_what_single_episodes_run_noise_and_faults_included():
+    # The batch is the compiled single episode on threads: two threads give the same summaries as one.
+    sc = scenario.replace_duration(scenario.load("noisy-sensors"), 2.0)
+    one = batch.run_batch(sc, "backstepping-full", VARIANTS[:2], nthread=1)
+    two = batch.run_batch(sc, "backstepping-full", VARIANTS[:2], nthread=2)
+    assert json.dumps(one) == json.dumps(two)  # NaN (no samples after 10 s) compares equal as text

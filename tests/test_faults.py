@@ -114,20 +114,15 @@ def test_validate_reports_a_diverging_case_without_crashing(tmp_path, monkeypatc
     assert {p["status"] for p in case["plants"].values()} == {"diverged"}
 
 
-def test_batch_marks_a_diverging_controller(monkeypatch):
-    real = batch._VectorBackstepping.output
-
-    def nan_for_second(self, zeta, zeta_dot, ref, x):
-        tau1, tau2, x_dot = real(self, zeta, zeta_dot, ref, x)
-        tau2 = tau2.copy()
-        tau2[1] = np.nan
-        return tau1, tau2, x_dot
-
-    monkeypatch.setattr(batch._VectorBackstepping, "output", nan_for_second)
+def test_batch_marks_a_diverging_controller():
+    # Absurd tilt gains make the second episode's torque infinite at its first step: the compiled
+    # loop ends that episode as diverged before MuJoCo sees it; the others are untouched.
     out = batch.run_batch(
         scenario.replace_duration(scenario.load("paper"), 1.0),
         "backstepping",
-        [batch.Variant(), batch.Variant(), batch.Variant()],
+        [batch.Variant(), batch.Variant(gain_scale=1e300), batch.Variant()],
+        nthread=2,
     )
     assert [o["status"] for o in out] == ["ok", "diverged", "ok"]
+    assert out[1]["t_end_s"] == 0.0 and json.dumps(out[0]) == json.dumps(out[2])
     assert json.dumps(out, default=str)

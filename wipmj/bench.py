@@ -6,6 +6,7 @@ batch raw, batch closed loop, then again), so machine noise hits all of them ali
 
 from __future__ import annotations
 
+import concurrent.futures
 import statistics
 import tempfile
 import time
@@ -60,32 +61,53 @@ def _replay(ep, plant) -> float:
     return len(tau) / (time.perf_counter() - t0)
 
 
-def _batch_raw(mj: mujoco.MjModel, n: int, steps: int, nthread: int) -> float:
-    b = mujoco.batch.Batch(mj, n, nthread=nthread, persistent=True)
-    b.reset()
-    t0 = time.perf_counter()
-    b.step(nstep=steps)
-    return n * steps / (time.perf_counter() - t0)
+def _batch(n: int, seconds: float, nthread: int, replay: bool = False) -> float:
+    """Sim-steps/s of n paper episodes of the paper's law on nthread threads (compiled engine, set-up
+    included), or of the open-loop replay of their own torques (replay=True, the physics work alone)."""
+    from wipmj import engine
 
-
-def _batch_closed(n: int, seconds: float, nthread: int) -> tuple[float, float]:
-    """Closed-loop sim-steps/s (set-up included) and the share of the loop spent in mujoco.batch stepping."""
     sc = scenario.replace_duration(scenario.load("paper"), seconds)
     rng = np.random.default_rng(0)
     variants = [batch.Variant(alpha0_deg=float(a)) for a in rng.uniform(5, 15, n)]
-    timings: dict = {}
+    if not replay:
+        timings: dict = {}
+        t0 = time.perf_counter()
+        batch.run_batch(sc, "backstepping", variants, nthread=nthread, timings=timings)
+        return timings["sim_steps"] / (time.perf_counter() - t0)
+    jobs = []
+    for v in variants:  # record each episode's torques, then replay them all from the same starts
+        rate, ep, plant = _episode_variant(sc, v)
+        jobs.append((plant, np.ascontiguousarray(ep.tau_wheels)))
+
+    def go(job):
+        plant, tau = job
+        plant.reset(sc.zeta0, sc.zeta_dot0)
+        engine.replay(plant.model._address, plant.data._address, plant.data.ctrl, plant._act[0], plant._act[1], tau)
+        return len(tau)
+
     t0 = time.perf_counter()
-    batch.run_batch(sc, "backstepping", variants, nthread=nthread, timings=timings)
-    return timings["sim_steps"] / (time.perf_counter() - t0), timings["physics_s"] / timings["loop_s"]
+    with concurrent.futures.ThreadPoolExecutor(nthread) as pool:
+        steps = sum(pool.map(go, jobs))
+    return steps / (time.perf_counter() - t0)
 
 
-def run(repeats: int = 3, seconds: float = 20.0, n_batch: int = 256, nthread: int = 2) -> dict:
+def _episode_variant(sc, v):
+    plant = plants.MujocoPlant(batch.variant_model(model.load_model(), v, sc.friction))
+    ctrl = batch.make_variant_controller("backstepping", plant.params, sc, v)
+    vsc = batch.variant_scenario(sc, v)
+    t0 = time.perf_counter()
+    ep = run_episode(plant, ctrl, vsc)
+    return ep.n / (time.perf_counter() - t0), ep, plant
+
+
+def run(repeats: int = 3, seconds: float = 20.0, n_batch: int = 32, nthread: int = 2) -> dict:
     """All throughput figures and their ratios (JSON-ready)."""
     mj = model.load_model()
-    keys = ("raw", "closed", "replay", "python", "logged", "logged100", "analytic", "batch_raw", "batch", "share")
+    keys = ("raw", "closed", "replay", "python", "logged", "logged100", "analytic", "batch1", "batch", "batch_replay")
     runs: dict[str, list[float]] = {k: [] for k in keys}
     _episode("mujoco", 0.1)  # load the compiled engine before timing anything
     _episode("full", 0.1)
+    batch_s = 5.0
     with tempfile.TemporaryDirectory() as tmp:
         for _ in range(repeats):
             runs["raw"].append(_raw(mj, int(seconds * 1000)))
@@ -96,10 +118,9 @@ def run(repeats: int = 3, seconds: float = 20.0, n_batch: int = 256, nthread: in
             runs["logged"].append(_episode("mujoco", seconds, Path(tmp) / "bench.mcap")[0])
             runs["logged100"].append(_episode("mujoco", seconds, Path(tmp) / "bench100.mcap", log_rate=100.0)[0])
             runs["analytic"].append(_episode("full", seconds)[0])
-            runs["batch_raw"].append(_batch_raw(mj, n_batch, 2000, nthread))
-            rate, share = _batch_closed(n_batch, 2.0, nthread)
-            runs["batch"].append(rate)
-            runs["share"].append(share)
+            runs["batch1"].append(_batch(n_batch, batch_s, 1))
+            runs["batch"].append(_batch(n_batch, batch_s, nthread))
+            runs["batch_replay"].append(_batch(n_batch, batch_s, nthread, replay=True))
     med = {k: statistics.median(v) for k, v in runs.items()}
     return {
         "raw_steps_per_s": med["raw"],
@@ -109,25 +130,24 @@ def run(repeats: int = 3, seconds: float = 20.0, n_batch: int = 256, nthread: in
         "logged_steps_per_s": med["logged"],
         "logged_100hz_steps_per_s": med["logged100"],
         "analytic_steps_per_s": med["analytic"],
-        "batch_raw_steps_per_s": med["batch_raw"],
+        "batch_1thread_steps_per_s": med["batch1"],
         "batch_closed_loop_steps_per_s": med["batch"],
+        "batch_replay_steps_per_s": med["batch_replay"],
         # The compiled closed loop against the physics work alone (the same torques replayed open loop).
         "closed_loop_vs_replay": med["closed"] / med["replay"],
         "python_closed_loop_ratio": med["python"] / med["replay"],
         "analytic_vs_mujoco": med["analytic"] / med["closed"],
+        "batch_scaling": med["batch"] / med["batch1"],
+        "batch_vs_replay": med["batch"] / med["batch_replay"],
         "closed_loop_ratio": med["closed"] / med["raw"],
         "logged_ratio": med["logged"] / med["raw"],
         "logged_100hz_ratio": med["logged100"] / med["raw"],
-        "batch_ratio": med["batch"] / med["batch_raw"],
-        # Raw stepping starts at rest; in the closed loop the contact solver works harder per step, so the
-        # share of the loop spent inside mujoco.batch is the fairer measure of our own overhead.
-        "batch_physics_share": med["share"],
         "settings": {
             "repeats": repeats,
             "episode_s": seconds,
             "n_batch": n_batch,
             "nthread": nthread,
-            "batch_episode_s": 2.0,
+            "batch_episode_s": batch_s,
             "controller": "backstepping",
             "scenario": "paper",
             "engine": "compiled (wipmj.engine) unless named python",

@@ -660,7 +660,7 @@ def build_parser() -> argparse.ArgumentParser:
         "side by side in one run (scripts/bench.py is the same).",
     )
     be.add_argument("--repeats", type=int, default=3, help="interleaved repetitions; medians are reported")
-    be.add_argument("--seconds", type=float, default=20.0, help="simulated seconds per single episode (the paper scenario: 20)")
+    be.add_argument("--seconds", type=float, default=20.0, help="simulated seconds per single episode (paper: 20)")
     be.add_argument("--json", metavar="FILE", help="also write the JSON here")
     be.set_defaults(func=cmd_bench)
 

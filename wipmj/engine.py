@@ -116,7 +116,7 @@ def _time_view(data: mujoco.MjData) -> np.ndarray:
     raise EngineError("cannot locate MjData.time in memory")
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)  # nogil: batch.run_batch runs episodes on threads
 def _block(
     k0, k1, n, ip, fp, st, x, gains, x0, floor, inertia, true_state, lqr_k, lqr_p, y, held, normals, queue,
     buf, extra, madr, dadr, qpos, qvel, ctrl, sd, cols, xfrc, body_mass, body_inertia, cfrc, sim_time,
@@ -498,7 +498,7 @@ class Compiled:
         )  # fmt: skip
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def replay(madr, dadr, ctrl, act_l, act_r, tau):
     """Open-loop replay of wheel torques (n, 2) from the current state: the physics work alone (benchmark)."""
     for k in range(tau.shape[0]):

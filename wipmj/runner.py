@@ -76,6 +76,7 @@ BLOCK_S = 0.25  # sinks receive the recorded arrays in blocks of this much simul
 
 
 ENGINES = ("auto", "compiled", "python")
+_NO_EXTRAS = np.zeros((1, SENSOR_SIZE + 19))  # what the compiled loop gets when nothing records the extras
 
 
 def run_episode(plant: Plant, controller, scenario: Scenario, progress=None, sinks=(), engine: str = "auto") -> Episode:
@@ -129,8 +130,12 @@ def run_episode(plant: Plant, controller, scenario: Scenario, progress=None, sin
         ("estimates", k_state),
     ]
     extras = [("sensors", SENSOR_SIZE), ("normal_forces", 2), ("qpos", 9), ("qvel", 8)]
+    # Sensors, contact forces and MuJoCo coordinates are only for logs: recorded on the steps a sink logs
+    # (with no such sink they are all NaN: one read-only row broadcast over the episode, not n rows).
+    record_every = math.gcd(*(getattr(s, "log_every", 1) for s in sinks)) if sinks else 0
     buf = np.full((n, sum(w for _, w in layout)), np.nan)
-    extra_buf = np.full((n, sum(w for _, w in extras)), np.nan)
+    width = sum(w for _, w in extras)
+    extra_buf = np.full((n, width), np.nan) if record_every else np.broadcast_to(np.full(width, np.nan), (n, width))
     rec, col = {}, 0
     for name, width in layout:
         rec[name] = buf[:, col] if name == "lyapunov" else buf[:, col : col + width]
@@ -139,8 +144,6 @@ def run_episode(plant: Plant, controller, scenario: Scenario, progress=None, sin
     for name, width in extras:
         rec[name] = extra_buf[:, col : col + width]
         col += width
-    # Sensors, contact forces and MuJoCo coordinates are only for logs: recorded on the steps a sink logs.
-    record_every = math.gcd(*(getattr(s, "log_every", 1) for s in sinks)) if sinks else 0
     block = max(1, int(round(BLOCK_S / dt)))
     flushed = 0
     payload = scenario.payload
@@ -261,7 +264,7 @@ def _run_compiled(
             status, stop = "interrupted", k
             break
         k1 = min(n, k + block)
-        code, at = comp.advance(k, k1, n, buf, extra_buf)
+        code, at = comp.advance(k, k1, n, buf, extra_buf if record_every else _NO_EXTRAS)
         if code:
             status, stop = ("diverged", "fell")[code - 1], at
             break
