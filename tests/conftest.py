@@ -62,7 +62,7 @@ def variant_xml(
 def recorded_episode(path, plant_name="mujoco", duration=2.0, log_rate=None, scenario_name="paper"):
     """Run a paper-scenario episode recorded to MCAP at path; returns the Episode."""
     from wipmj import catalog, metrics, plants, scenario
-    from wipmj.cli import episode_sinks
+    from wipmj.assembly import episode_sinks
     from wipmj.runner import run_episode
 
     sc = scenario.replace_duration(scenario.load(scenario_name), duration)

@@ -8,7 +8,7 @@ import pytest
 
 from controllers.base import Output
 from wipmj import batch, catalog, metrics, plants, scenario, validate
-from wipmj.cli import episode_sinks
+from wipmj.assembly import episode_sinks
 from wipmj.faults import Faults
 from wipmj.mcaplog import read_log
 from wipmj.runner import run_episode

@@ -5,6 +5,8 @@ import os
 from pathlib import Path
 
 __version__ = "0.1.0"
+# The modules whose functions the compiled engine compiles (wipmj/engine.py and what it calls).
+_COMPILED_SOURCES = ("engine", "analytic", "estimator", "faults", "mixer", "rolling", "sensors")
 
 
 def _numba_cache_dir() -> str:
@@ -16,7 +18,7 @@ def _numba_cache_dir() -> str:
     """
     root = Path(__file__).resolve().parent
     digest = hashlib.sha256()
-    for path in sorted([*root.glob("*.py"), *(root.parent / "controllers").glob("*.py")]):
+    for path in [root / f"{name}.py" for name in _COMPILED_SOURCES] + [root.parent / "controllers" / "laws.py"]:
         digest.update(path.name.encode())
         digest.update(path.read_bytes())
     base = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "wipmj" / "numba"

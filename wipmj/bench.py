@@ -16,7 +16,7 @@ import mujoco
 import mujoco.batch
 import numpy as np
 
-from wipmj import batch, catalog, model, plants, rolling, scenario
+from wipmj import assembly, batch, model, plants, rolling, scenario
 from wipmj.runner import run_episode
 
 
@@ -35,12 +35,9 @@ def _episode(
     plant_name: str, seconds: float, mcap: Path | None = None, log_rate: float | None = None, engine: str = "auto"
 ):
     """(steps/s, episode, plant) of one paper-scenario episode of the paper's law."""
-    from wipmj.cli import episode_sinks
-
     sc = scenario.replace_duration(scenario.load("paper"), seconds)
-    plant = plants.make_plant(plant_name)
-    ctrl = catalog.make_controller("backstepping", plant.params)
-    sinks = episode_sinks(None, plant, ctrl, sc, mcap_path=mcap, log_rate=log_rate) if mcap else []
+    plant, ctrl = assembly.build(plant_name, None, "backstepping", sc)
+    sinks = assembly.episode_sinks(None, plant, ctrl, sc, mcap_path=mcap, log_rate=log_rate) if mcap else []
     t0 = time.perf_counter()
     ep = run_episode(plant, ctrl, sc, sinks=sinks, engine=engine)
     for s in sinks:

@@ -88,12 +88,11 @@ def plan(duration_s: float | None, long_s: float | None) -> list[Task]:
 
 def run_task(task: Task, model_path: str | None, engine: str = "auto"):
     """Worker: one episode of the paper's law (no logs)."""
-    from wipmj import catalog, plants, scenario
+    from wipmj import assembly, scenario
     from wipmj.runner import run_episode
 
     sc = scenario.replace_duration(scenario.load(task.scenario), task.duration_s)
-    plant = plants.make_plant(task.plant, model_path, sc)
-    ctrl = catalog.make_controller(CONTROLLER, plant.params, {**sc.controller, **dict(task.overrides)})
+    plant, ctrl = assembly.build(task.plant, model_path, CONTROLLER, sc, dict(task.overrides))
     ep = run_episode(plant, ctrl, sc, engine=engine)
     ep.sensors, ep.qpos, ep.qvel, ep.normal_forces = (a[:0] for a in (ep.sensors, ep.qpos, ep.qvel, ep.normal_forces))
     return task, ep

@@ -9,7 +9,8 @@ import os
 import sys
 from pathlib import Path
 
-import numpy as np
+from wipmj.assembly import episode_sinks
+from wipmj.output import write_json, write_text
 
 EXIT_OK, EXIT_CHECK_FAILED, EXIT_USAGE = 0, 1, 2
 
@@ -39,37 +40,6 @@ def _check_positive(value: float | None, flag: str, expected: str) -> None:
         raise UsageError(f"{flag} {value}: expected {expected}")
 
 
-def _json_default(o):
-    if isinstance(o, np.bool_ | np.integer | np.floating):
-        return o.item()
-    raise TypeError(type(o).__name__)
-
-
-def write_json(path: Path, data: dict) -> None:
-    """Atomic JSON write (temp file, then rename); non-finite floats become null."""
-    tmp = path.with_name(path.name + ".tmp")
-    text = json.dumps(_finite(data), indent=2, default=_json_default)
-    tmp.write_text(text + "\n", encoding="utf-8")
-    os.replace(tmp, path)
-
-
-def write_text(path: Path, text: str) -> None:
-    """Atomic text write (temp file, then rename)."""
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(text, encoding="utf-8")
-    os.replace(tmp, path)
-
-
-def _finite(o):
-    if isinstance(o, float):
-        return o if math.isfinite(o) else None
-    if isinstance(o, dict):
-        return {k: _finite(v) for k, v in o.items()}
-    if isinstance(o, (list, tuple)):
-        return [_finite(v) for v in o]
-    return o
-
-
 def _progress(label: str):
     if not sys.stderr.isatty():
         return None
@@ -97,7 +67,7 @@ def cmd_model_check(args) -> int:
 
 
 def cmd_run(args) -> int:
-    from wipmj import catalog, metrics, plants, scenario
+    from wipmj import assembly, catalog, metrics, plants, scenario
 
     json_path = _writable(args.json, "--json")
     plot_path = _writable(args.plot, "--plot")
@@ -116,8 +86,7 @@ def cmd_run(args) -> int:
     _check_positive(args.log_rate, "--log-rate", "a rate in Hz > 0")
     from wipmj.runner import run_episode
 
-    plant = plants.make_plant(args.plant, args.model, sc)
-    ctrl = catalog.make_controller(args.controller, plant.params, sc.controller)
+    plant, ctrl = assembly.build(args.plant, args.model, args.controller, sc)
     sinks = episode_sinks(
         args.model, plant, ctrl, sc, mcap_path, args.log_rate, rrd_path, args.rerun, args.rerun_connect
     )
@@ -138,52 +107,6 @@ def cmd_run(args) -> int:
         plot_episodes([ep], [f"{args.plant}"], plot_path, title=f"{sc.name}: {args.controller} on {args.plant}")
         print(f"figure: {plot_path}")
     return EXIT_OK if summary["converged"] else EXIT_CHECK_FAILED
-
-
-def episode_sinks(
-    model_path, plant, ctrl, sc, mcap_path=None, log_rate=None, rrd_path=None, spawn=False, connect=None
-) -> list:
-    """MCAP recorder and/or Rerun stream for one episode (each optional)."""
-    from wipmj import geometry, model
-
-    sinks = []
-    if not (mcap_path or rrd_path or spawn or connect):
-        return sinks
-    xml_path = Path(model_path) if model_path else model.DEFAULT_MODEL
-    mj = model.load_model(xml_path)
-    shapes, offsets = geometry.robot_shapes(mj), geometry.wheel_offsets(mj)
-    if mcap_path:
-        from wipmj.mcaplog import McapRecorder
-
-        every = max(1, int(round(1.0 / (log_rate * plant.dt)))) if log_rate else 1
-        meta = {
-            "plant": plant.name,
-            "controller": ctrl.name,
-            "scenario": sc.name,
-            "seed": sc.run["seed"],
-            "model_path": str(xml_path),
-        }
-        sinks.append(
-            McapRecorder(
-                mcap_path,
-                dt=plant.dt,
-                scenario_text=sc.source_text,
-                model_xml=xml_path.read_text(encoding="utf-8"),
-                shapes=shapes,
-                wheel_offsets=offsets,
-                estimate_names=ctrl.state_names,
-                meta=meta,
-                log_every=every,
-            )
-        )
-    if rrd_path or spawn or connect:
-        from wipmj import rerun_view
-
-        rec = rerun_view.open_stream(
-            f"wipmj/{sc.name}", rrd=str(rrd_path) if rrd_path else None, spawn=spawn, connect=connect
-        )
-        sinks.append(rerun_view.RerunSink(rec, shapes, offsets, ctrl.state_names, plant.dt))
-    return sinks
 
 
 def cmd_replay(args) -> int:
@@ -640,7 +563,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--controller",
         default="backstepping",
         metavar="NAME",
-        help="backstepping, backstepping-safe, backstepping-fixed or lqr (default backstepping)",
+        help="any controller of wipmj run --help (default backstepping, the paper's law)",
     )
     sw.add_argument("--model", metavar="PATH", help="MJCF file (default: models/wip.xml)")
     sw.add_argument("--jobs", type=int, default=os.cpu_count() or 1, metavar="J", help="local worker processes")

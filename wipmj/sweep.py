@@ -287,6 +287,6 @@ def worst(csv_path: Path, k: int) -> list[dict]:
 
 def write_summary(path: Path, data: dict) -> None:
     """Atomic JSON write, non-finite floats as null (the CLI's writer)."""
-    from wipmj.cli import write_json
+    from wipmj.output import write_json
 
     write_json(path, data)

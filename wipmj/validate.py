@@ -221,17 +221,17 @@ def load_episode(path: Path):
 
 def run_one(task: dict) -> dict:
     """Worker: one episode; saves it (for --resume) and returns it with its summary, or the error."""
-    from wipmj import catalog, plants, scenario
-    from wipmj.cli import episode_sinks
+    from wipmj import assembly, scenario
     from wipmj.runner import run_episode
 
     try:
         sc = scenario.load(task["scenario"])
         if task.get("duration_s"):
             sc = scenario.replace_duration(sc, task["duration_s"])
-        plant = plants.make_plant(task["plant"], task["model"], sc)
-        ctrl = catalog.make_controller(task["controller"], plant.params, sc.controller)
-        sinks = episode_sinks(task["model"], plant, ctrl, sc, mcap_path=task["mcap"], log_rate=task["log_rate"])
+        plant, ctrl = assembly.build(task["plant"], task["model"], task["controller"], sc)
+        sinks = assembly.episode_sinks(
+            task["model"], plant, ctrl, sc, mcap_path=task["mcap"], log_rate=task["log_rate"]
+        )
         ep = run_episode(plant, ctrl, sc, sinks=sinks, engine=task.get("engine", "auto"))
         summary = metrics.summarize(ep)
         for sink in sinks:
