@@ -143,7 +143,8 @@ class AdaptiveBackstepping:
         """Indices of the estimates that must stay positive (m11_hat, varpi_hat; p3, p1, p5 for full)."""
         return [0, 4, 12] if self.config.law == "full" else [2, 7]
 
-    def _evaluate(self, zeta, zeta_dot, ref: Reference, xs: list[float]):
+    def _evaluate(self, zeta, zeta_dot, ref_theta, ref_alpha, x, trig=math):
+        """The law at a state; trig is math for floats (the per-step path) or numpy for arrays."""
         alpha = zeta[2]
         return self._law(
             *self._args,
@@ -152,11 +153,11 @@ class AdaptiveBackstepping:
             zeta_dot[1],
             alpha,
             zeta_dot[2],
-            math.sin(alpha),
-            math.cos(alpha),
-            ref.theta,
-            ref.alpha,
-            xs,
+            trig.sin(alpha),
+            trig.cos(alpha),
+            ref_theta,
+            ref_alpha,
+            x,
         )
 
     def lyapunov_parts(self, alpha, z, x, truth_alpha=None):
@@ -178,25 +179,12 @@ class AdaptiveBackstepping:
 
     def errors(self, zeta, zeta_dot, ref_theta, ref_alpha, x):
         """(z1, z2, z3, z4) of the law at a state: floats, or arrays over samples (x of shape (k, n))."""
-        alpha = zeta[2]
-        return self._law(
-            *self._args,
-            zeta[0],
-            zeta_dot[0],
-            zeta_dot[1],
-            alpha,
-            zeta_dot[2],
-            np.sin(alpha),
-            np.cos(alpha),
-            ref_theta,
-            ref_alpha,
-            x,
-        )[3]
+        return self._evaluate(zeta, zeta_dot, ref_theta, ref_alpha, x, np)[3]
 
     def output(self, t: float, zeta: np.ndarray, zeta_dot: np.ndarray, ref: Reference, x: np.ndarray) -> Output:
         """tau = [tau1, tau2], adaptation law, Lyapunov value V_heading + V_tilt."""
         xs = x.tolist()  # plain floats: this runs every control step
-        tau1, tau2, x_dot, z = self._evaluate(zeta, zeta_dot, ref, xs)
+        tau1, tau2, x_dot, z = self._evaluate(zeta, zeta_dot, ref.theta, ref.alpha, xs)
         x_dot = np.array(x_dot)
         if self.config.leakage and self.config.adapt:
             x_dot -= self.config.leakage * (x - self._x0)

@@ -23,8 +23,11 @@ class Output(NamedTuple):
 
 
 class Controller(Protocol):
+    """What the runner needs from a controller."""
+
     name: str
-    state_names: tuple[str, ...]
+    state_names: tuple[str, ...]  # one name per entry of the declared state x
+    n_adaptive: int  # leading entries of x that are adaptation (frozen under saturation if asked)
     freeze_on_saturation: bool
 
     def initial_state(self) -> np.ndarray:

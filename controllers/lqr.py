@@ -33,6 +33,7 @@ class Lqr:
     """Fixed-gain baseline; it has no adaptation state."""
 
     state_names: tuple[str, ...] = ()
+    n_adaptive = 0
     freeze_on_saturation = False
 
     def __init__(self, A: np.ndarray, B: np.ndarray, m11: float, config: LqrConfig = LqrConfig(), name: str = "lqr"):

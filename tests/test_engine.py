@@ -68,7 +68,7 @@ def test_full_matrix_scenario_controller_plant(name):
 class _Custom:
     """A controller the compiled engine does not know (a user's own Python)."""
 
-    name, state_names, freeze_on_saturation = "custom", (), False
+    name, state_names, n_adaptive, freeze_on_saturation = "custom", (), 0, False
 
     def initial_state(self):
         return np.zeros(0)

@@ -75,7 +75,7 @@ class NanAfter:
 
     def __init__(self, inner, t_nan):
         self.inner, self.t_nan = inner, t_nan
-        self.name, self.state_names = inner.name, inner.state_names
+        self.name, self.state_names, self.n_adaptive = inner.name, inner.state_names, inner.n_adaptive
         self.freeze_on_saturation = False
 
     def initial_state(self):

@@ -198,29 +198,38 @@ def cmd_claims(args) -> int:
     if args.jobs < 1:
         raise UsageError(f"--jobs {args.jobs}: expected an integer >= 1")
     _check_positive(args.duration, "--duration", "a number of seconds > 0")
+    out, json_path = _report_dir(args, "--force to overwrite, or choose another --out")
+    long_s = 3 * args.duration if args.duration else None
+    report = claims.run(out, args.model, args.jobs, args.case, args.duration, long_s, engine=args.engine)
+    return _write_report(out, json_path, report, claims.markdown(report), claims.table(report), "")
+
+
+def _report_dir(args, remedy: str) -> tuple[Path, Path | None]:
+    """--out checked and created (and the model loaded) before any work; (out, --json path)."""
     out = Path(args.out)
-    if (out / "report.json").exists() and not args.force:
-        raise UsageError(
-            f"--out {str(out)!r} already holds a report; pass --force to overwrite, or choose another --out"
-        )
+    if (out / "report.json").exists() and not (args.force or getattr(args, "resume", False)):
+        raise UsageError(f"--out {str(out)!r} already holds a report; pass {remedy}")
     if out.exists() and not out.is_dir():
         raise UsageError(f"--out {str(out)!r} is not a directory")
     json_path = _writable(args.json, "--json")
     if args.model:
         from wipmj import model
 
-        model.load_model(args.model)
+        model.load_model(args.model)  # fail on a bad model before any work
     out.mkdir(parents=True, exist_ok=True)
     if not os.access(out, os.W_OK):
         raise UsageError(f"--out {str(out)!r} is not writable")
-    long_s = 3 * args.duration if args.duration else None
-    report = claims.run(out, args.model, args.jobs, args.case, args.duration, long_s, engine=args.engine)
+    return out, json_path
+
+
+def _write_report(out: Path, json_path, report: dict, markdown: str, table: str, extra: str) -> int:
+    """report.json, report.md (and --json), the table on stdout; the exit code of the verdict."""
     write_json(out / "report.json", report)
-    write_text(out / "report.md", claims.markdown(report))
+    write_text(out / "report.md", markdown)
     if json_path:
         write_json(json_path, report)
-    print(claims.table(report))
-    print(f"report: {out / 'report.md'}, {out / 'report.json'}; figures in {out / 'figures'}")
+    print(table)
+    print(f"report: {out / 'report.md'}, {out / 'report.json'}; figures in {out / 'figures'}{extra}")
     return EXIT_OK if report["passed"] else EXIT_CHECK_FAILED
 
 
@@ -240,22 +249,9 @@ def cmd_validate(args) -> int:
         raise UsageError(f"--jobs {args.jobs}: expected an integer >= 1")
     _check_positive(args.log_rate, "--log-rate", "a rate in Hz > 0")
     _check_positive(args.duration, "--duration", "a number of seconds > 0")
-    out = Path(args.out)
-    if (out / "report.json").exists() and not (args.force or args.resume):
-        raise UsageError(
-            f"--out {str(out)!r} already holds a report; pass --force to overwrite, --resume to reuse its "
-            "finished episodes, or choose another --out"
-        )
-    if out.exists() and not out.is_dir():
-        raise UsageError(f"--out {str(out)!r} is not a directory")
-    json_path = _writable(args.json, "--json")
-    if args.model:
-        from wipmj import model
-
-        model.load_model(args.model)  # fail on a bad model before any work
-    out.mkdir(parents=True, exist_ok=True)
-    if not os.access(out, os.W_OK):
-        raise UsageError(f"--out {str(out)!r} is not writable")
+    out, json_path = _report_dir(
+        args, "--force to overwrite, --resume to reuse its finished episodes, or choose another --out"
+    )
     if args.force and not args.resume and (out / "episodes").is_dir():
         for old in (out / "episodes").glob("*.npz"):
             old.unlink()
@@ -295,13 +291,8 @@ def cmd_validate(args) -> int:
             )
             case["figure"] = f"figures/{name}"
     plot_gaps(report, out / "gaps.png")
-    write_json(out / "report.json", report)
-    write_text(out / "report.md", validate.markdown(report))
-    if json_path:
-        write_json(json_path, report)
-    print(validate.table(report))
-    print(f"report: {out / 'report.md'}, {out / 'report.json'}; figures in {figures}; logs in {out / 'logs'}")
-    return EXIT_OK if report["passed"] else EXIT_CHECK_FAILED
+    table = validate.table(report)
+    return _write_report(out, json_path, report, validate.markdown(report), table, f"; logs in {out / 'logs'}")
 
 
 def cmd_bench(args) -> int:

@@ -117,7 +117,7 @@ def run_episode(plant: Plant, controller, scenario: Scenario, progress=None, sin
 
     x = controller.initial_state()
     k_state = len(x)
-    n_adaptive = getattr(controller, "n_adaptive", k_state)  # leading states that freeze under saturation
+    n_adaptive = controller.n_adaptive  # leading states that freeze under saturation (controllers.base)
     # One flat row per step (a single numpy write), column views for the sinks and the Episode.
     layout = [
         ("truth", 6),
