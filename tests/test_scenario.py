@@ -43,3 +43,22 @@ def test_bad_scenarios_name_the_problem(text, fragment):
 def test_unknown_scenario_lists_builtins():
     with pytest.raises(scenario.ScenarioError, match="paper"):
         scenario.load("nonesuch")
+
+
+def test_checks_follow_the_scenarios_content_not_its_name(tmp_path):
+    from wipmj.scenario import Checks
+
+    # The built-ins: nominal -> the paper's claim; events -> settling; noise -> an RMS bound; slip -> physics departs.
+    assert scenario.load("paper").checks == Checks(converge=True, settle=False, rms_tilt_deg=None, rolling=True)
+    assert scenario.load("payload").checks.settle and scenario.load("push").checks.settle
+    assert scenario.load("noisy-sensors").checks.rms_tilt_deg == 1.0
+    assert scenario.load("low-friction").checks == Checks(False, False, None, False)
+    # A user's file with the payload content under another name gets the payload's checks ...
+    mine = tmp_path / "my-payload.toml"
+    mine.write_text(scenario.load("payload").source_text.replace('name = "payload"', 'name = "mine"'))
+    assert scenario.load(str(mine)).checks == scenario.load("payload").checks
+    # ... and [checks] overrides what the content implies.
+    strict = scenario.parse(mine.read_text() + "\n[checks]\nconverge = true\nrms_tilt_deg = 0.5\n")
+    assert strict.checks == Checks(converge=True, settle=True, rms_tilt_deg=0.5, rolling=True)
+    with pytest.raises(scenario.ScenarioError, match="checks.rolling"):
+        scenario.parse("[checks]\nrolling = 1\n")

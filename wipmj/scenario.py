@@ -62,6 +62,13 @@ SCHEMA: dict[str, dict[str, tuple[str, object]]] = {
     "rate_drop": {"t_s": ("nonneg", 0.0), "control_rate_hz": ("pos", 100.0)},
     "kick": {"t_s": ("nonneg", 0.0), "duration_s": ("pos", 0.1), "force_n": ("real", 0.0), "lateral": ("bool", True)},
     "obstacle": {"distance_m": ("pos", 1.0), "height_m": ("pos", 0.02), "length_m": ("pos", 0.3)},
+    # What validate checks (docs/validation.md); each key overrides what the scenario's content implies.
+    "checks": {
+        "converge": ("bool", None),
+        "settle": ("bool", None),
+        "rms_tilt_deg": ("pos", None),
+        "rolling": ("bool", None),
+    },
     "controller": {
         "c1": ("pos", None),
         "c2": ("pos", None),
@@ -92,6 +99,34 @@ ACCEPTED = {
 CHOICES = {"sensor_mode": ("freeze", "zero"), "wheel": ("left", "right")}
 
 
+SLIP_FRICTION = 0.2  # below this ground friction the wheels are expected to slip (docs/validation.md)
+
+
+@dataclasses.dataclass(frozen=True)
+class Checks:
+    """What validate asks of a controller in a scenario, decided by the scenario's content (or [checks])."""
+
+    converge: bool  # converged by metrics.CONVERGE_BY_S and within the motor limit: the paper's claim
+    settle: bool  # settled over the last validate.SETTLE_WINDOW_S: a disturbance or fault is rejected
+    rms_tilt_deg: float | None  # RMS tilt over the last 5 s at most this: balancing usefully on noisy sensors
+    rolling: bool  # the wheels roll: the full model must follow physics; False: physics must depart (slip)
+
+
+def implied_checks(friction, payload, push, faults, sensors: SensorNoise, table: dict | None) -> Checks:
+    """Checks from the content: slip on a slippery floor, settling after events and faults, an RMS bound
+    on noisy sensors, convergence in the nominal case; a [checks] table overrides any of them."""
+    slip = friction is not None and friction < SLIP_FRICTION
+    disturbed = bool(payload or push or faults)
+    noisy = not sensors.ideal
+    derived = {
+        "converge": not (slip or disturbed or noisy),
+        "settle": disturbed and not slip,
+        "rms_tilt_deg": 1.0 if noisy else None,
+        "rolling": not slip,
+    }
+    return Checks(**{**derived, **(table or {})})
+
+
 @dataclasses.dataclass(frozen=True)
 class Scenario:
     """A validated scenario; optional sections are None when absent."""
@@ -109,6 +144,7 @@ class Scenario:
     push: dict | None
     controller: dict
     faults: dict  # section name -> validated table, for the fault sections present
+    checks: Checks
     source_text: str
     source: str
 
@@ -166,6 +202,10 @@ def parse(text: str, source: str = "<scenario>") -> Scenario:
     run = _section(doc, "run", source) or _section({"run": {}}, "run", source)
     noise = _section(doc, "sensors", source) or {}
     ground = _section(doc, "ground", source)
+    sensors = SensorNoise(**noise, seed=run["seed"])
+    payload, push = _section(doc, "payload", source), _section(doc, "push", source)
+    faults = {k: v for k in FAULT_SECTIONS if (v := _section(doc, k, source)) is not None}
+    friction = ground["friction"] if ground else None
     return Scenario(
         name=top["name"] or Path(source).stem,
         description=top["description"],
@@ -174,12 +214,13 @@ def parse(text: str, source: str = "<scenario>") -> Scenario:
         zeta_dot0=np.array([init["omega_rad_s"], init["v_m_s"], init["alpha_dot_rad_s"]]),
         reference=ref,
         run=run,
-        sensors=SensorNoise(**noise, seed=run["seed"]),
-        friction=ground["friction"] if ground else None,
-        payload=_section(doc, "payload", source),
-        push=_section(doc, "push", source),
+        sensors=sensors,
+        friction=friction,
+        payload=payload,
+        push=push,
         controller=_section(doc, "controller", source) or {},
-        faults={k: v for k in FAULT_SECTIONS if (v := _section(doc, k, source)) is not None},
+        faults=faults,
+        checks=implied_checks(friction, payload, push, faults, sensors, _section(doc, "checks", source)),
         source_text=text,
         source=source,
     )

@@ -22,7 +22,7 @@ from wipmj import compare, metrics
 from wipmj.mcaplog import git_commit
 from wipmj.model import DEFAULT_MODEL
 from wipmj.plants import PLANTS
-from wipmj.scenario import BUILTIN_DIR
+from wipmj.scenario import BUILTIN_DIR, SLIP_FRICTION
 
 
 def builtin_path(name: str) -> Path | None:
@@ -31,11 +31,16 @@ def builtin_path(name: str) -> Path | None:
     return path if path.exists() else (Path(name) if Path(name).exists() else None)
 
 
-def scenario_seed(name: str) -> int:
-    """The scenario's [run] seed."""
+def load_scenario(name: str):
+    """The Scenario of a case (built-in name or TOML path)."""
     from wipmj import scenario
 
-    return scenario.load(name).run["seed"]
+    return scenario.load(name)
+
+
+def scenario_seed(name: str) -> int:
+    """The scenario's [run] seed."""
+    return load_scenario(name).run["seed"]
 
 
 CONTROLLERS_DEFAULT = ("backstepping", "backstepping-weighted", "backstepping-fixed", "lqr")
@@ -54,8 +59,6 @@ FULL_GAP_LIMITS = {
     "rms_tau_r_nm": 0.02,
 }
 SETTLE_WINDOW_S = 2.0
-NOISY_RMS_TILT_DEG = 1.0
-ROLLING_SCENARIOS = ("paper", "payload", "push", "noisy-sensors")
 
 
 @dataclasses.dataclass
@@ -73,9 +76,9 @@ def settled_at_end(ep, window_s: float = SETTLE_WINDOW_S) -> bool:
     return bool(np.all(metrics.within_tolerance(ep)[ep.t >= ep.t_end_s - window_s]))
 
 
-def closed_loop_checks(scenario: str, plant: str, ep, m: dict) -> list[Check]:
-    """What each scenario asks of the controller on one plant."""
-    checks = [
+def closed_loop_checks(checks, plant: str, ep, m: dict) -> list[Check]:
+    """What the scenario asks of the controller on one plant (scenario.Checks)."""
+    out = [
         Check(
             f"{plant}: balances",
             m["status"] == "ok",
@@ -83,9 +86,9 @@ def closed_loop_checks(scenario: str, plant: str, ep, m: dict) -> list[Check]:
             plant,
         )
     ]
-    if scenario == "paper":
+    if checks.converge:
         t_c = m["t_converge_s"]
-        checks.append(
+        out.append(
             Check(
                 f"{plant}: converged by {metrics.CONVERGE_BY_S:.0f} s",
                 m["converged"],
@@ -93,7 +96,7 @@ def closed_loop_checks(scenario: str, plant: str, ep, m: dict) -> list[Check]:
                 plant,
             )
         )
-        checks.append(
+        out.append(
             Check(
                 f"{plant}: within motor limit",
                 m["saturation_fraction"] == 0.0,
@@ -101,8 +104,8 @@ def closed_loop_checks(scenario: str, plant: str, ep, m: dict) -> list[Check]:
                 plant,
             )
         )
-    elif scenario in ("payload", "push"):
-        checks.append(
+    if checks.settle:
+        out.append(
             Check(
                 f"{plant}: settled in the last {SETTLE_WINDOW_S:.0f} s",
                 settled_at_end(ep),
@@ -110,30 +113,30 @@ def closed_loop_checks(scenario: str, plant: str, ep, m: dict) -> list[Check]:
                 plant,
             )
         )
-    elif scenario == "noisy-sensors":
+    if checks.rms_tilt_deg is not None:
         last = ep.t >= ep.t_end_s - 5.0
         rms = float(np.sqrt(np.mean(np.degrees(ep.truth[last, 2]) ** 2))) if ep.n else float("nan")
-        checks.append(
+        out.append(
             Check(
-                f"{plant}: RMS tilt over the last 5 s <= {NOISY_RMS_TILT_DEG} deg",
-                m["status"] == "ok" and rms <= NOISY_RMS_TILT_DEG,
+                f"{plant}: RMS tilt over the last 5 s <= {checks.rms_tilt_deg:g} deg",
+                m["status"] == "ok" and rms <= checks.rms_tilt_deg,
                 f"{rms:.3f} deg",
                 plant,
             )
         )
-    return checks
+    return out
 
 
-def gap_checks(scenario: str, gap_full: dict, gap_paper: dict) -> list[Check]:
+def gap_checks(checks, gap_full: dict, gap_paper: dict) -> list[Check]:
     """Is the full model faithful to physics, and does the paper model miss more?"""
-    if scenario in ROLLING_SCENARIOS:
+    if checks.rolling:
         bad = [
             f"{k} {gap_full.get(k, float('nan')):.3g} > {v:g}"
             for k, v in FULL_GAP_LIMITS.items()
             if not gap_full.get(k, math.inf) <= v
         ]
         div = gap_full.get("divergence_time_s")
-        checks = [
+        out = [
             Check(
                 "full model follows physics",
                 not bad and div is None,
@@ -148,7 +151,7 @@ def gap_checks(scenario: str, gap_full: dict, gap_paper: dict) -> list[Check]:
             )
         ]
         # Which model is closer only means something where both assume what physics does (rolling).
-        checks.append(
+        out.append(
             Check(
                 "paper model departs more than the full model",
                 gap_paper.get("rms_alpha_deg", 0) > gap_full.get("rms_alpha_deg", math.inf),
@@ -157,9 +160,9 @@ def gap_checks(scenario: str, gap_full: dict, gap_paper: dict) -> list[Check]:
                 "paper",
             )
         )
-    else:  # low friction: the no-slip model must be seen to break
+    else:  # the wheels slip: the no-slip model must be seen to break
         div = gap_full.get("divergence_time_s")
-        checks = [
+        out = [
             Check(
                 "physics departs from the no-slip model (wheels slip)",
                 div is not None,
@@ -167,7 +170,7 @@ def gap_checks(scenario: str, gap_full: dict, gap_paper: dict) -> list[Check]:
                 "full",
             )
         ]
-    return checks
+    return out
 
 
 EPISODE_FIELDS = (
@@ -350,12 +353,13 @@ def build_report(suite, cases, results, model, elapsed_s) -> dict:
             entry["error"] = "; ".join(errors)
             entry["checks"].append(dataclasses.asdict(Check("runs without error", False, entry["error"], "mujoco")))
         else:
+            implied = load_scenario(scenario_name).checks
             checks = []
             for p, r in runs.items():
-                checks += closed_loop_checks(scenario_name, p, r["episode"], r["summary"])
+                checks += closed_loop_checks(implied, p, r["episode"], r["summary"])
             physics = runs["mujoco"]["episode"]
             entry["gaps"] = {v: compare.gap(physics, runs[v]["episode"]) for v in ("full", "paper")}
-            checks += gap_checks(scenario_name, entry["gaps"]["full"], entry["gaps"]["paper"])
+            checks += gap_checks(implied, entry["gaps"]["full"], entry["gaps"]["paper"])
             entry["checks"] = [dataclasses.asdict(c) for c in checks]
         entry["passed"] = all(c["passed"] for c in entry["checks"])
         report_cases.append(entry)
@@ -390,7 +394,7 @@ def build_report(suite, cases, results, model, elapsed_s) -> dict:
             "heading_tol_rad": metrics.HEADING_TOL_RAD,
             "converge_by_s": metrics.CONVERGE_BY_S,
             "settle_window_s": SETTLE_WINDOW_S,
-            "noisy_rms_tilt_deg": NOISY_RMS_TILT_DEG,
+            "slip_friction": SLIP_FRICTION,
         },
         "cases": report_cases,
         "_episodes": {f"{s}/{c}/{p}": r["episode"] for (s, c, p), r in results.items() if r["episode"] is not None},
