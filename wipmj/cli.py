@@ -433,8 +433,6 @@ def _engine_option(parser) -> None:
 
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser with every subcommand."""
-    from wipmj import catalog, plants, scenario
-
     parser = argparse.ArgumentParser(
         prog="wipmj",
         description="MuJoCo physics-validated testbench for wheeled inverted pendulum control.",
@@ -442,6 +440,17 @@ def build_parser() -> argparse.ArgumentParser:
     )
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
+    _add_model_check(sub)
+    _add_run(sub)
+    _add_validate(sub)
+    _add_sweep(sub)
+    _add_bench(sub)
+    _add_replay(sub)
+    _add_inspect(sub)
+    return parser
+
+
+def _add_model_check(sub) -> None:
     mc = sub.add_parser(
         "model-check",
         help="compare the analytic model with MuJoCo (mass matrix, accelerations)",
@@ -454,6 +463,10 @@ def build_parser() -> argparse.ArgumentParser:
     mc.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     mc.set_defaults(func=cmd_model_check)
 
+
+def _add_run(sub) -> None:
+    from wipmj import catalog, plants, scenario
+
     run = sub.add_parser(
         "run",
         help="run one closed-loop episode and print its summary",
@@ -461,7 +474,7 @@ def build_parser() -> argparse.ArgumentParser:
         "converge, tilt and heading errors, wheel torques, saturation and final estimates.",
         formatter_class=argparse.RawDescriptionHelpFormatter,
         epilog="scenarios: " + ", ".join(scenario.builtin_names()) + " (or a path to a .toml file)\n"
-        "controllers:\n" + "\n".join(f"  {k:20s} {v}" for k, v in catalog.DESCRIPTIONS.items()),
+        "controllers:\n" + "\n".join(f"  {k:24s} {v}" for k, v in catalog.DESCRIPTIONS.items()),
     )
     run.add_argument("scenario", metavar="SCENARIO", help="built-in scenario name or path to a TOML file")
     run.add_argument(
@@ -488,6 +501,8 @@ def build_parser() -> argparse.ArgumentParser:
     _engine_option(run)
     run.set_defaults(func=cmd_run)
 
+
+def _add_validate(sub) -> None:
     va = sub.add_parser(
         "validate",
         help="run a validation suite: analytic model against contact physics",
@@ -535,6 +550,8 @@ def build_parser() -> argparse.ArgumentParser:
     _engine_option(va)
     va.set_defaults(func=cmd_validate)
 
+
+def _add_sweep(sub) -> None:
     sw = sub.add_parser(
         "sweep",
         help="Monte-Carlo or grid sweep of batched MuJoCo episodes",
@@ -567,6 +584,8 @@ def build_parser() -> argparse.ArgumentParser:
     sw.add_argument("--force", action="store_true", help="start again over an earlier sweep in --out")
     sw.set_defaults(func=cmd_sweep)
 
+
+def _add_bench(sub) -> None:
     be = sub.add_parser(
         "bench",
         help="throughput of the closed loop against raw MuJoCo stepping (JSON)",
@@ -578,6 +597,8 @@ def build_parser() -> argparse.ArgumentParser:
     be.add_argument("--json", metavar="FILE", help="also write the JSON here")
     be.set_defaults(func=cmd_bench)
 
+
+def _add_replay(sub) -> None:
     rp = sub.add_parser(
         "replay",
         help="rebuild the Rerun recording of an MCAP log",
@@ -590,6 +611,8 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("--rerun-connect", metavar="URL", help="stream to a running viewer")
     rp.set_defaults(func=cmd_replay)
 
+
+def _add_inspect(sub) -> None:
     ins = sub.add_parser(
         "inspect",
         help="summarise an MCAP log",
@@ -597,7 +620,6 @@ def build_parser() -> argparse.ArgumentParser:
     )
     ins.add_argument("file", metavar="FILE.mcap")
     ins.set_defaults(func=cmd_inspect)
-    return parser
 
 
 def main(argv: list[str] | None = None) -> int:

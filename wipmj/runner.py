@@ -90,35 +90,52 @@ def run_episode(plant: Plant, controller, scenario: Scenario, progress=None, sin
     engine: "python" runs the loop below, the readable reference; "compiled" runs the same
     steps in wipmj.engine (built-in controllers only); "auto" picks compiled when it can.
     """
-    if engine not in ENGINES:
-        raise ValueError(f"unknown engine {engine!r}; choose from {', '.join(ENGINES)}")
-    if engine != "python":
-        from wipmj import engine as compiled_engine
-
-        if engine == "compiled" and not compiled_engine.supports(controller):
-            raise compiled_engine.EngineError(
-                f"controller {controller.name!r} cannot run compiled; use --engine python"
-            )
-        engine = "compiled" if compiled_engine.supports(controller) else "python"
+    engine = _choose_engine(controller, engine)
     p = plant.params
     dt = plant.dt
     n = int(round(scenario.duration_s / dt))
     rate = scenario.run["control_rate_hz"]
-    decimation = base_decimation = max(1, int(round(1.0 / (rate * dt)))) if rate else 1
-    fall_limit = math.radians(scenario.run["fall_limit_deg"])
-    reference = reference_trajectory(scenario)
-    mixer = Mixer(p.R, p.D, p.tau_max)
+    decimation = max(1, int(round(1.0 / (rate * dt)))) if rate else 1
     faults = Faults(scenario.faults, dt)
-    estimator = Estimator(p.R, float(scenario.zeta0[0]))
     sensor_model = SensorModel(scenario.sensors)
     plant.reset(scenario.zeta0, scenario.zeta_dot0)
     if scenario.friction is not None:
         plant.set_friction(scenario.friction)
-
     x = controller.initial_state()
-    k_state = len(x)
-    n_adaptive = controller.n_adaptive  # leading states that freeze under saturation (controllers.base)
-    # One flat row per step (a single numpy write), column views for the sinks and the Episode.
+    # Sensors, contact forces and MuJoCo coordinates are only for logs: recorded on the steps a sink logs.
+    record_every = math.gcd(*(getattr(s, "log_every", 1) for s in sinks)) if sinks else 0
+    buf, extra_buf, rec = _record_buffers(n, len(x), record_every)
+    block = max(1, int(round(BLOCK_S / dt)))
+    run = _run_compiled if engine == "compiled" else _run_python
+    interrupted = _catch_sigint()
+    try:
+        status, stop, flushed, x = run(
+            plant, controller, scenario, p, n, decimation, record_every, sensor_model, faults,
+            buf, extra_buf, rec, sinks, block, progress, interrupted,
+        )  # fmt: skip
+    finally:
+        interrupted.restore()
+    return _finish(plant, controller, scenario, rec, sinks, status, stop, flushed, x, dt)
+
+
+def _choose_engine(controller, engine: str) -> str:
+    """ "compiled" or "python" for this controller (EngineError if compiled is asked of one it cannot run)."""
+    if engine not in ENGINES:
+        raise ValueError(f"unknown engine {engine!r}; choose from {', '.join(ENGINES)}")
+    if engine == "python":
+        return engine
+    from wipmj import engine as compiled_engine
+
+    if engine == "compiled" and not compiled_engine.supports(controller):
+        raise compiled_engine.EngineError(f"controller {controller.name!r} cannot run compiled; use --engine python")
+    return "compiled" if compiled_engine.supports(controller) else "python"
+
+
+def _record_buffers(n: int, k_state: int, record_every: int):
+    """(buf, extra_buf, rec): one flat row per step (a single numpy write) and named column views.
+
+    Without a sink that records the extras they are all NaN: one read-only row broadcast over the episode.
+    """
     layout = [
         ("truth", 6),
         ("estimate", 6),
@@ -130,21 +147,34 @@ def run_episode(plant: Plant, controller, scenario: Scenario, progress=None, sin
         ("estimates", k_state),
     ]
     extras = [("sensors", SENSOR_SIZE), ("normal_forces", 2), ("qpos", 9), ("qvel", 8)]
-    # Sensors, contact forces and MuJoCo coordinates are only for logs: recorded on the steps a sink logs
-    # (with no such sink they are all NaN: one read-only row broadcast over the episode, not n rows).
-    record_every = math.gcd(*(getattr(s, "log_every", 1) for s in sinks)) if sinks else 0
     buf = np.full((n, sum(w for _, w in layout)), np.nan)
     width = sum(w for _, w in extras)
     extra_buf = np.full((n, width), np.nan) if record_every else np.broadcast_to(np.full(width, np.nan), (n, width))
     rec, col = {}, 0
-    for name, width in layout:
-        rec[name] = buf[:, col] if name == "lyapunov" else buf[:, col : col + width]
-        col += width
+    for name, w in layout:
+        rec[name] = buf[:, col] if name == "lyapunov" else buf[:, col : col + w]
+        col += w
     col = 0
-    for name, width in extras:
-        rec[name] = extra_buf[:, col : col + width]
-        col += width
-    block = max(1, int(round(BLOCK_S / dt)))
+    for name, w in extras:
+        rec[name] = extra_buf[:, col : col + w]
+        col += w
+    return buf, extra_buf, rec
+
+
+def _run_python(
+    plant, controller, scenario, p, n, base_decimation, record_every, sensor_model, faults, buf, extra_buf, rec,
+    sinks, block, progress, interrupted,
+):  # fmt: skip
+    """The reference loop, one physics step at a time; (status, stop, flushed, x)."""
+    dt = plant.dt
+    decimation = base_decimation
+    fall_limit = math.radians(scenario.run["fall_limit_deg"])
+    reference = reference_trajectory(scenario)
+    mixer = Mixer(p.R, p.D, p.tau_max)
+    estimator = Estimator(p.R, float(scenario.zeta0[0]))
+    x = controller.initial_state()
+    k_state = len(x)
+    n_adaptive = controller.n_adaptive  # leading states that freeze under saturation (controllers.base)
     flushed = 0
     payload = scenario.payload
     k_payload = int(round(payload["t_s"] / dt)) if payload else -1
@@ -157,96 +187,83 @@ def run_episode(plant: Plant, controller, scenario: Scenario, progress=None, sin
     lyap = 0.0
     xs = x.tolist()
     step_dt = decimation * dt
-    interrupted = _catch_sigint()
-    if engine == "compiled":
-        try:
-            status, stop, flushed, x = _run_compiled(
-                plant, controller, scenario, p, n, base_decimation, record_every, sensor_model, faults,
-                buf, extra_buf, rec, sinks, block, progress, interrupted,
-            )  # fmt: skip
-        finally:
-            interrupted.restore()
-        return _finish(plant, controller, scenario, rec, sinks, status, stop, flushed, x, dt)
-    try:
-        for k in range(n):
-            if interrupted:
-                status, stop = "interrupted", k
-                break
-            t = k * dt
-            if k == k_payload:
-                plant.scale_body_mass(payload["mass_factor"])
-            if k == k_on:
-                plant.push(push["force_n"])
-            elif k == k_off:
-                plant.push(0.0)
-            if faults.kick:
-                faults.forces(k, plant)
-            zeta, zeta_dot = plant.truth()
-            if not math.isfinite(sum(zeta) + sum(zeta_dot)) or plant.unstable():
+    for k in range(n):
+        if interrupted:
+            status, stop = "interrupted", k
+            break
+        t = k * dt
+        if k == k_payload:
+            plant.scale_body_mass(payload["mass_factor"])
+        if k == k_on:
+            plant.push(push["force_n"])
+        elif k == k_off:
+            plant.push(0.0)
+        if faults.kick:
+            faults.forces(k, plant)
+        zeta, zeta_dot = plant.truth()
+        if not math.isfinite(sum(zeta) + sum(zeta_dot)) or plant.unstable():
+            status, stop = "diverged", k
+            break
+        if abs(zeta[2]) > fall_limit:
+            status, stop = "fell", k
+            break
+        y = sensor_model.corrupt(plant.sensor_vector())
+        if faults.active:
+            y = faults.sensors(t, y)
+            if faults.rate:
+                decimation = faults.decimation(t, base_decimation)
+                step_dt = decimation * dt
+        zeta_hat, zeta_dot_hat = estimator.update(y)
+        ref = reference(t)
+        if k % decimation == 0:
+            out = controller.output(t, zeta_hat, zeta_dot_hat, ref, x)
+            tau_cmd, lyap = out.tau, out.lyapunov
+            if not math.isfinite(tau_cmd[0] + tau_cmd[1]):  # a diverging controller
                 status, stop = "diverged", k
                 break
-            if abs(zeta[2]) > fall_limit:
-                status, stop = "fell", k
-                break
-            y = sensor_model.corrupt(plant.sensor_vector())
+            wheels = mixer.saturate(*mixer.to_wheels(tau_cmd[0], tau_cmd[1]))
+            if k_state:
+                x_dot = out.x_dot
+                if controller.freeze_on_saturation and (wheels[2] or wheels[3]):
+                    x_dot = x_dot.copy()  # adaptation stops; other state (a command filter) goes on
+                    x_dot[:n_adaptive] = 0.0
+                x = controller.project(x + step_dt * x_dot)
+                xs = x.tolist()
             if faults.active:
-                y = faults.sensors(t, y)
-                if faults.rate:
-                    decimation = faults.decimation(t, base_decimation)
-                    step_dt = decimation * dt
-            zeta_hat, zeta_dot_hat = estimator.update(y)
-            ref = reference(t)
-            if k % decimation == 0:
-                out = controller.output(t, zeta_hat, zeta_dot_hat, ref, x)
-                tau_cmd, lyap = out.tau, out.lyapunov
-                if not math.isfinite(tau_cmd[0] + tau_cmd[1]):  # a diverging controller
-                    status, stop = "diverged", k
-                    break
-                wheels = mixer.saturate(*mixer.to_wheels(tau_cmd[0], tau_cmd[1]))
-                if k_state:
-                    x_dot = out.x_dot
-                    if controller.freeze_on_saturation and (wheels[2] or wheels[3]):
-                        x_dot = x_dot.copy()  # adaptation stops; other state (a command filter) goes on
-                        x_dot[:n_adaptive] = 0.0
-                    x = controller.project(x + step_dt * x_dot)
-                    xs = x.tolist()
-                if faults.active:
-                    wheels = (*faults.delayed(wheels[0], wheels[1]), wheels[2], wheels[3])
-            applied = faults.motor_output(t, wheels[0], wheels[1]) if faults.motor else wheels[:2]
-            th, al = ref.theta, ref.alpha
-            buf[k] = (
-                *zeta,
-                *zeta_dot,
-                *zeta_hat,
-                *zeta_dot_hat,
-                th[0],
-                th[1],
-                th[2],
-                al[0],
-                al[1],
-                al[2],
-                tau_cmd[0],
-                tau_cmd[1],
-                applied[0],
-                applied[1],
-                wheels[2],
-                wheels[3],
-                lyap,
-                *xs,
-            )
-            if record_every and k % record_every == 0:
-                q, qd = plant.generalized()
-                extra_buf[k] = (*y, *plant.wheel_normal_forces(), *q, *qd)
-            plant.step(applied[0], applied[1])
-            if progress is not None and k % 1000 == 0:
-                progress(k, n)
-            if k + 1 - flushed >= block:
-                for sink in sinks:
-                    sink.block(rec, flushed, k + 1)
-                flushed = k + 1
-    finally:
-        interrupted.restore()
-    return _finish(plant, controller, scenario, rec, sinks, status, stop, flushed, x, dt)
+                wheels = (*faults.delayed(wheels[0], wheels[1]), wheels[2], wheels[3])
+        applied = faults.motor_output(t, wheels[0], wheels[1]) if faults.motor else wheels[:2]
+        th, al = ref.theta, ref.alpha
+        buf[k] = (
+            *zeta,
+            *zeta_dot,
+            *zeta_hat,
+            *zeta_dot_hat,
+            th[0],
+            th[1],
+            th[2],
+            al[0],
+            al[1],
+            al[2],
+            tau_cmd[0],
+            tau_cmd[1],
+            applied[0],
+            applied[1],
+            wheels[2],
+            wheels[3],
+            lyap,
+            *xs,
+        )
+        if record_every and k % record_every == 0:
+            q, qd = plant.generalized()
+            extra_buf[k] = (*y, *plant.wheel_normal_forces(), *q, *qd)
+        plant.step(applied[0], applied[1])
+        if progress is not None and k % 1000 == 0:
+            progress(k, n)
+        if k + 1 - flushed >= block:
+            for sink in sinks:
+                sink.block(rec, flushed, k + 1)
+            flushed = k + 1
+    return status, stop, flushed, x
 
 
 def _run_compiled(
