@@ -104,7 +104,7 @@ def run(repeats: int = 3, seconds: float = 20.0, n_batch: int = 32, nthread: int
     runs: dict[str, list[float]] = {k: [] for k in keys}
     _episode("mujoco", 0.1)  # load the compiled engine before timing anything
     _episode("full", 0.1)
-    batch_s = 5.0
+    batch_s = 10.0
     with tempfile.TemporaryDirectory() as tmp:
         for _ in range(repeats):
             runs["raw"].append(_raw(mj, int(seconds * 1000)))
