@@ -38,6 +38,17 @@ def test_specs_and_designs():
     ]:
         with pytest.raises(sweep.SweepError):
             sweep.parse_spec(bad)
+    # Out of the physical range: factors and gain scales must be > 0, estimate fractions >= 0.
+    for bad, accepted in [
+        ("gain_scale=0", "> 0"),
+        ("gain_scale=grid:-1,2,3", "> 0"),
+        ("rider_mass_factor=uniform:0,2", "> 0"),
+        ("friction=-0.5", "> 0"),
+        ("initial_fraction=choice:0.5,-1", ">= 0"),
+    ]:
+        with pytest.raises(sweep.SweepError, match=accepted):
+            sweep.parse_spec(bad)
+    assert sweep.parse_spec("initial_fraction=0") == ("initial_fraction", ("fixed", 0.0))
     specs = dict([sweep.parse_spec("alpha0_deg=uniform:0,30"), sweep.parse_spec("gain_scale=1.2")])
     assert sweep.design(specs, 5, seed=1) == sweep.design(specs, 5, seed=1)
     assert sweep.design(specs, 5, seed=1) != sweep.design(specs, 5, seed=2)

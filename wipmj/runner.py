@@ -10,6 +10,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import signal
+import sys
 import threading
 
 import numpy as np
@@ -126,9 +127,22 @@ def _choose_engine(controller, engine: str) -> str:
         return engine
     from wipmj import engine as compiled_engine
 
-    if engine == "compiled" and not compiled_engine.supports(controller):
+    if compiled_engine.supports(controller):
+        return "compiled"
+    if engine == "compiled":
         raise compiled_engine.EngineError(f"controller {controller.name!r} cannot run compiled; use --engine python")
-    return "compiled" if compiled_engine.supports(controller) else "python"
+    _note_python_engine(controller.name)
+    return "python"
+
+
+_noted: set[str] = set()
+
+
+def _note_python_engine(name: str) -> None:
+    """One line on stderr, once per controller and process, when auto falls back to the Python loop."""
+    if name not in _noted:
+        _noted.add(name)
+        sys.stderr.write(f"wipmj: controller {name!r} has no compiled form; it runs on the Python engine\n")
 
 
 def _record_buffers(n: int, k_state: int, record_every: int):
