@@ -55,7 +55,15 @@ def test_specs_and_designs():
     assert all(d["gain_scale"] == 1.2 for d in sweep.design(specs, 5, 0))
     grid = dict([sweep.parse_spec("friction=grid:0.3,1,3"), sweep.parse_spec("alpha0_deg=grid:0,20,2")])
     assert len(sweep.design(grid, None, 0)) == 6
-    assert sweep.wilson(0, 10)[0] == 0.0 and 0 < sweep.wilson(9, 10)[0] < 0.9 < sweep.wilson(9, 10)[1] <= 1
+    # Newcombe (1998), Statistics in Medicine 17:857, Table I, method 3 (Wilson score), to the 4 digits printed.
+    for (k, n), (lo, hi) in {
+        (81, 263): (0.2553, 0.3662),
+        (15, 148): (0.0624, 0.1605),
+        (0, 20): (0.0000, 0.1611),
+        (1, 29): (0.0061, 0.1718),
+    }.items():
+        assert sweep.wilson(k, n) == pytest.approx((lo, hi), abs=5e-5)
+    assert sweep.wilson(0, 0) == (0.0, 1.0)
 
 
 def test_sweep_end_to_end(tmp_path, capsys):

@@ -18,6 +18,7 @@ import numpy as np
 
 from wipmj import metrics
 from wipmj.plants import PLANTS
+from wipmj.progress import bar
 
 CONTROLLER = "backstepping"
 LONG_S = 60.0  # the boundedness claims need long runs to show drift
@@ -415,21 +416,15 @@ def run(
     check_model(model_path)
     tasks = sorted(plan(duration_s, long_s), key=lambda t: -t.duration_s)  # long ones first: balanced workers
     episodes = {}
-    tty = progress is not None and progress.isatty()
     start = time.time()
-    with concurrent.futures.ProcessPoolExecutor(max_workers=jobs) as pool:
+    shown = bar(len(tasks), "claims", enabled=progress is not None and progress is not False)
+    with shown, concurrent.futures.ProcessPoolExecutor(max_workers=jobs) as pool:
         futures = [pool.submit(run_task, t, model_path, engine) for t in tasks]
-        for done, fut in enumerate(concurrent.futures.as_completed(futures), 1):
+        for fut in concurrent.futures.as_completed(futures):
             task, ep = fut.result()
             episodes[(task.key, task.plant)] = ep
-            if progress is not None and (tty or done % max(1, len(tasks) // 10) == 0 or done == len(tasks)):
-                bar = "#" * int(30 * done / len(tasks))
-                progress.write(
-                    f"{chr(13) if tty else ''}[{bar:<30}] {done}/{len(tasks)} episodes, last {task.key} on "
-                    f"{task.plant}: {ep.status} ({time.time() - start:.0f} s)"
-                    + ("\n" if not tty or done == len(tasks) else "")
-                )
-                progress.flush()
+            shown.set_postfix_str(f"{task.key} on {task.plant}: {ep.status}")
+            shown.update(1)
     params = {}
 
     def ctrl_for(plant, overrides):

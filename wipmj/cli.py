@@ -9,6 +9,7 @@ import os
 import sys
 from pathlib import Path
 
+from wipmj import progress
 from wipmj.assembly import episode_sinks
 from wipmj.output import write_json, write_text
 
@@ -38,19 +39,6 @@ def _check_positive(value: float | None, flag: str, expected: str) -> None:
     """UsageError unless value is None or a finite number > 0."""
     if value is not None and not (math.isfinite(value) and value > 0):
         raise UsageError(f"{flag} {value}: expected {expected}")
-
-
-def _progress(label: str):
-    if not sys.stderr.isatty():
-        return None
-
-    def report(k: int, n: int) -> None:
-        sys.stderr.write(f"\r{label}: {100 * k / n:5.1f} %")
-        sys.stderr.flush()
-        if k + 1000 >= n:
-            sys.stderr.write("\r" + " " * (len(label) + 10) + "\r")
-
-    return report
 
 
 def cmd_model_check(args) -> int:
@@ -90,7 +78,9 @@ def cmd_run(args) -> int:
     sinks = episode_sinks(
         args.model, plant, ctrl, sc, mcap_path, args.log_rate, rrd_path, args.rerun, args.rerun_connect
     )
-    ep = run_episode(plant, ctrl, sc, progress=_progress(f"{sc.name} on {args.plant}"), sinks=sinks, engine=args.engine)
+    ep = run_episode(
+        plant, ctrl, sc, progress=progress.steps(f"{sc.name} on {args.plant}"), sinks=sinks, engine=args.engine
+    )
     summary = metrics.summarize(ep)
     for sink in sinks:
         sink.close(summary)
@@ -436,8 +426,11 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="wipmj",
         description="MuJoCo physics-validated testbench for wheeled inverted pendulum control.",
-        epilog="Exit codes: 0 success, 1 a check failed, 2 usage or input error.",
+        epilog="Exit codes: 0 success, 1 a check failed, 2 usage or input error.\n"
+        "example: wipmj validate --suite paper",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
+    parser.add_argument("--version", action="version", version=version_string())
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     _add_model_check(sub)
@@ -447,7 +440,53 @@ def build_parser() -> argparse.ArgumentParser:
     _add_bench(sub)
     _add_replay(sub)
     _add_inspect(sub)
+    _add_list(sub)
+    for command in sub.choices.values():
+        command.add_argument("--quiet", "-q", action="store_true", help="no progress display")
     return parser
+
+
+def version_string() -> str:
+    """wipmj, MuJoCo and numba versions (numba from its metadata: no import)."""
+    import importlib.metadata
+
+    import mujoco
+
+    import wipmj
+
+    return f"wipmj {wipmj.__version__} (mujoco {mujoco.__version__}, numba {importlib.metadata.version('numba')})"
+
+
+LISTS = ("scenarios", "controllers", "plants")
+
+
+def cmd_list(args) -> int:
+    """One line per built-in scenario, controller or plant, with its description."""
+    from wipmj import catalog, plants, scenario
+
+    if args.what not in LISTS:
+        raise UsageError(f"unknown list {args.what!r}; available: {', '.join(LISTS)}")
+    if args.what == "scenarios":
+        rows = {name: scenario.load(name).description for name in scenario.builtin_names()}
+    elif args.what == "controllers":
+        rows = catalog.DESCRIPTIONS
+    else:
+        rows = plants.DESCRIPTIONS
+    width = max(len(k) for k in rows)
+    for name, description in rows.items():
+        print(f"{name:{width}s}  {description}")
+    return EXIT_OK
+
+
+def _add_list(sub) -> None:
+    ls = sub.add_parser(
+        "list",
+        help="list the built-in scenarios, controllers or plants",
+        description="One line per built-in scenario, controller or plant, with what it is.",
+        epilog="example: wipmj list controllers",
+    )
+    ls.add_argument("what", metavar="scenarios|controllers|plants")
+    ls.set_defaults(func=cmd_list)
 
 
 def _add_model_check(sub) -> None:
@@ -456,6 +495,7 @@ def _add_model_check(sub) -> None:
         help="compare the analytic model with MuJoCo (mass matrix, accelerations)",
         description="Agreement of the analytic reduced model with MuJoCo contact physics at random states "
         "(docs/model.md explains every figure).",
+        epilog="example: wipmj model-check --states 500 --json model-check.json",
     )
     mc.add_argument("--model", metavar="PATH", help="MJCF file (default: models/wip.xml)")
     mc.add_argument("--json", metavar="FILE", help="also write the figures as JSON")
@@ -474,7 +514,8 @@ def _add_run(sub) -> None:
         "converge, tilt and heading errors, wheel torques, saturation and final estimates.",
         formatter_class=argparse.RawDescriptionHelpFormatter,
         epilog="scenarios: " + ", ".join(scenario.builtin_names()) + " (or a path to a .toml file)\n"
-        "controllers:\n" + "\n".join(f"  {k:24s} {v}" for k, v in catalog.DESCRIPTIONS.items()),
+        "controllers:\n" + "\n".join(f"  {k:24s} {v}" for k, v in catalog.DESCRIPTIONS.items()) + "\n"
+        "example: wipmj run paper --plant full --controller backstepping-weighted --plot fig.png",
     )
     run.add_argument("scenario", metavar="SCENARIO", help="built-in scenario name or path to a TOML file")
     run.add_argument(
@@ -509,7 +550,9 @@ def _add_validate(sub) -> None:
         description="Run each case (scenario x controller) on MuJoCo and on the full and paper analytic plants, "
         "check the closed-loop claims and the model-vs-physics gap against docs/validation.md, and write "
         "report.json, report.md, figures and the MCAP log of every episode to --out.",
-        epilog="Exit codes: 0 all checks passed, 1 a check failed, 2 usage or input error.",
+        epilog="Exit codes: 0 all checks passed, 1 a check failed, 2 usage or input error.\n"
+        "example: wipmj validate --suite claims --out claims-out --json claims.json",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     va.add_argument(
         "--suite",
@@ -591,6 +634,7 @@ def _add_bench(sub) -> None:
         help="throughput of the closed loop against raw MuJoCo stepping (JSON)",
         description="Raw mj_step, closed loop, logged, analytic and batched throughput, measured "
         "side by side in one run (scripts/bench.py is the same).",
+        epilog="example: wipmj bench --repeats 5 --json bench.json",
     )
     be.add_argument("--repeats", type=int, default=3, help="interleaved repetitions; medians are reported")
     be.add_argument("--seconds", type=float, default=20.0, help="simulated seconds per single episode (paper: 20)")
@@ -604,6 +648,7 @@ def _add_replay(sub) -> None:
         help="rebuild the Rerun recording of an MCAP log",
         description="Rebuild the Rerun view (3D robot from the attached MJCF, paper-style plots) "
         "from an MCAP log alone. A truncated log replays what it holds.",
+        epilog="example: wipmj replay run.mcap --rrd run.rrd",
     )
     rp.add_argument("file", metavar="FILE.mcap")
     rp.add_argument("--rrd", metavar="OUT.rrd", help="save the recording to a file")
@@ -617,6 +662,7 @@ def _add_inspect(sub) -> None:
         "inspect",
         help="summarise an MCAP log",
         description="Channels, message counts, duration, scenario, plant, controller and the run's headline metrics.",
+        epilog="example: wipmj inspect validate-out/logs/paper__backstepping__mujoco.mcap",
     )
     ins.add_argument("file", metavar="FILE.mcap")
     ins.set_defaults(func=cmd_inspect)
@@ -635,6 +681,7 @@ def main(argv: list[str] | None = None) -> int:
 
     parser = build_parser()
     args = parser.parse_args(argv)
+    progress.QUIET = args.quiet
     try:
         return args.func(args)
     except (

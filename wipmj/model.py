@@ -13,7 +13,15 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-DEFAULT_MODEL = Path(__file__).resolve().parent.parent / "models" / "wip.xml"
+
+def _default_model() -> Path:
+    """models/wip.xml: inside the installed package (wheel), or at the top of the checkout (editable)."""
+    here = Path(__file__).resolve().parent
+    installed = here / "models" / "wip.xml"
+    return installed if installed.exists() else here.parent / "models" / "wip.xml"
+
+
+DEFAULT_MODEL = _default_model()
 
 BODY = "pendulum"
 FREE_JOINT = "root"

@@ -17,7 +17,12 @@ import numpy as np
 
 from wipmj import analytic, model, rolling, sensors
 
-PLANTS = ("mujoco", "full", "paper")
+DESCRIPTIONS = {
+    "mujoco": "contact physics: the MJCF robot stepped by MuJoCo, wheels rolling by friction contact",
+    "full": "our rigid-body rolling model (Kane), nonholonomic terms and motor reaction torque included",
+    "paper": "the paper's model: no nonholonomic terms, no reaction torque on the body (docs/model.md)",
+}
+PLANTS = tuple(DESCRIPTIONS)
 
 
 class Plant(Protocol):

@@ -277,6 +277,8 @@ def _run_python(
             for sink in sinks:
                 sink.block(rec, flushed, k + 1)
             flushed = k + 1
+    if progress is not None:
+        progress(n, n)
     return status, stop, flushed, x
 
 

@@ -19,8 +19,10 @@ import time
 from pathlib import Path
 
 import numpy as np
+import scipy.stats
 
 from wipmj import batch
+from wipmj.progress import bar as progress_bar
 
 COLUMNS = [
     "index",
@@ -134,14 +136,12 @@ def make_executor(spec: str, jobs: int):
     raise SweepError(f"--executor {spec!r}: expected 'local' or 'dask://HOST:PORT'")
 
 
-def wilson(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:
-    """95 % Wilson score interval of a success rate."""
+def wilson(successes: int, n: int) -> tuple[float, float]:
+    """95 % Wilson score interval of a success rate (scipy.stats.binomtest; (0, 1) with no episodes)."""
     if n == 0:
         return (0.0, 1.0)
-    p = successes / n
-    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
-    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
-    return (max(0.0, centre - half), min(1.0, centre + half))
+    ci = scipy.stats.binomtest(successes, n).proportion_ci(confidence_level=0.95, method="wilson")
+    return (float(ci.low), float(ci.high))
 
 
 def _rows(result: dict) -> list[dict]:
@@ -196,9 +196,9 @@ def run_sweep(
     new_file = not csv_path.exists() or not resume
     start = time.time()
     executor, client = make_executor(executor_spec, jobs)
-    finished = 0
+    shown = progress_bar(len(todo), f"sweep {scenario_name}", enabled=progress is not None and progress is not False)
     try:
-        with open(csv_path, "w" if new_file else "a", newline="") as f:
+        with shown, open(csv_path, "w" if new_file else "a", newline="") as f:
             writer = csv.DictWriter(f, fieldnames=COLUMNS)
             if new_file:
                 writer.writeheader()
@@ -208,17 +208,9 @@ def run_sweep(
                 writer.writerows(rows)
                 f.flush()
                 os.fsync(f.fileno())
-                finished += len(rows)
-                if progress is not None:
-                    elapsed = time.time() - start
-                    eta = elapsed / finished * (len(todo) - finished)
-                    bar = "#" * int(30 * finished / max(len(todo), 1))
-                    progress.write(f"\r[{bar:<30}] {finished}/{len(todo)} episodes, {elapsed:.0f} s, ETA {eta:.0f} s")
-                    progress.flush()
+                shown.update(len(rows))
     finally:
         executor.shutdown(wait=True, cancel_futures=True) if client is None else client.close()
-        if progress is not None:
-            progress.write("\n")
     return summarize(csv_path, time.time() - start, len(done))
 
 

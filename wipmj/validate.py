@@ -22,6 +22,7 @@ from wipmj import compare, metrics
 from wipmj.mcaplog import git_commit
 from wipmj.model import DEFAULT_MODEL
 from wipmj.plants import PLANTS
+from wipmj.progress import bar
 from wipmj.scenario import BUILTIN_DIR, SLIP_FRICTION
 
 
@@ -313,20 +314,16 @@ def run_suite(
                 "error": None,
             }
     start = time.time()
-    with concurrent.futures.ProcessPoolExecutor(max_workers=jobs) as pool:
+    shown = bar(len(todo), f"validate {suite}", enabled=progress is not None and progress is not False)
+    with shown, concurrent.futures.ProcessPoolExecutor(max_workers=jobs) as pool:
         futures = [pool.submit(run_one, t) for t in todo]
-        for done, fut in enumerate(concurrent.futures.as_completed(futures), 1):
+        for fut in concurrent.futures.as_completed(futures):
             r = fut.result()
             t = r["task"]
             results[(t["scenario"], t["controller"], t["plant"])] = r
-            if progress is not None:
-                bar = "#" * int(30 * done / len(todo))
-                state = r["error"] and "ERROR" or r["summary"]["status"]
-                progress.write(
-                    f"[{bar:<30}] {done}/{len(todo)} {t['scenario']}/{t['controller']} on {t['plant']}: "
-                    f"{state} ({time.time() - start:.0f} s)\n"
-                )
-                progress.flush()
+            state = r["error"] and "ERROR" or r["summary"]["status"]
+            shown.set_postfix_str(f"{t['scenario']}/{t['controller']} on {t['plant']}: {state}")
+            shown.update(1)
     report = build_report(suite, plan(suite, cases), results, model, time.time() - start)
     report["resumed_episodes"] = len(tasks) - len(todo)
     return report

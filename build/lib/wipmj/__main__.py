@@ -1,0 +1,5 @@
+import sys
+
+from wipmj.cli import main
+
+sys.exit(main())

@@ -1,0 +1,65 @@
+"""Assembly below the CLI: the plant, controller and sinks of one episode, built from names and a scenario.
+
+cli.py, validate.py, claims.py, bench.py and the tests build episodes here, so the pipeline is put
+together in one place (docs/architecture.md).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from wipmj import catalog, plants
+
+
+def build(plant_name: str, model_path, controller_name: str, scenario, overrides: dict | None = None):
+    """(plant, controller) for one episode: the plant from the MJCF (with the scenario's obstacle),
+    the controller from the robot's parameters and the scenario's [controller] table (+ overrides)."""
+    plant = plants.make_plant(plant_name, model_path, scenario)
+    ctrl = catalog.make_controller(controller_name, plant.params, {**scenario.controller, **(overrides or {})})
+    return plant, ctrl
+
+
+def episode_sinks(
+    model_path, plant, ctrl, sc, mcap_path=None, log_rate=None, rrd_path=None, spawn=False, connect=None
+) -> list:
+    """MCAP recorder and/or Rerun stream for one episode (each optional)."""
+    from wipmj import geometry, model
+
+    sinks = []
+    if not (mcap_path or rrd_path or spawn or connect):
+        return sinks
+    xml_path = Path(model_path) if model_path else model.DEFAULT_MODEL
+    mj = model.load_model(xml_path)
+    shapes, offsets = geometry.robot_shapes(mj), geometry.wheel_offsets(mj)
+    if mcap_path:
+        from wipmj.mcaplog import McapRecorder
+
+        every = max(1, int(round(1.0 / (log_rate * plant.dt)))) if log_rate else 1
+        meta = {
+            "plant": plant.name,
+            "controller": ctrl.name,
+            "scenario": sc.name,
+            "seed": sc.run["seed"],
+            "model_path": str(xml_path),
+        }
+        sinks.append(
+            McapRecorder(
+                mcap_path,
+                dt=plant.dt,
+                scenario_text=sc.source_text,
+                model_xml=xml_path.read_text(encoding="utf-8"),
+                shapes=shapes,
+                wheel_offsets=offsets,
+                estimate_names=ctrl.state_names,
+                meta=meta,
+                log_every=every,
+            )
+        )
+    if rrd_path or spawn or connect:
+        from wipmj import rerun_view
+
+        rec = rerun_view.open_stream(
+            f"wipmj/{sc.name}", rrd=str(rrd_path) if rrd_path else None, spawn=spawn, connect=connect
+        )
+        sinks.append(rerun_view.RerunSink(rec, shapes, offsets, ctrl.state_names, plant.dt))
+    return sinks

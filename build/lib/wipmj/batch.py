@@ -1,0 +1,128 @@
+"""Many MuJoCo episodes at once: the compiled episode (wipmj.engine) on threads, one MjData each.
+
+There is no second copy of any law: every episode is runner.run_episode with the compiled
+engine, whose loop releases the GIL, so nthread episodes step in parallel. Everything a single
+episode supports works here (every controller, noise, pushes, faults). Only per-episode
+summaries are returned.  Per-episode deviations (Variant): initial tilt, rider mass, CoM
+height, ground friction, tilt-gain scale, initial-estimate fraction.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures
+import copy
+import dataclasses
+import math
+import time
+
+import mujoco
+
+from wipmj import catalog, metrics, model, plants
+from wipmj.runner import run_episode
+from wipmj.scenario import Scenario
+
+VARIABLES = {
+    "rider_mass_factor": "pendulum mass and inertia scale [-]",
+    "com_height_factor": "pendulum CoM height scale [-] (inertia about the CoM unchanged)",
+    "alpha0_deg": "initial tilt [deg]",
+    "friction": "wheel-ground friction coefficient [-]",
+    "gain_scale": "scale on the tilt gains c3, c4 [-] (c3 c4 scales by its square)",
+    "initial_fraction": "initial estimates as a fraction of their true values [-]",
+}
+
+
+class BatchError(ValueError):
+    """A scenario or controller the batched runner does not support."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Variant:
+    """One episode's deviations from the scenario and the MJCF."""
+
+    rider_mass_factor: float = 1.0
+    com_height_factor: float = 1.0
+    alpha0_deg: float | None = None  # None: the scenario's
+    friction: float | None = None  # None: the scenario's / the MJCF's
+    gain_scale: float = 1.0
+    initial_fraction: float | None = None  # None: the scenario's / the controller's
+
+
+def variant_model(base: mujoco.MjModel, v: Variant, scenario_friction: float | None) -> mujoco.MjModel:
+    """A copy of the model with this variant's physical parameters."""
+    m = _copy(base)
+    body = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, model.BODY)
+    m.body_mass[body] *= v.rider_mass_factor
+    m.body_inertia[body] *= v.rider_mass_factor
+    m.body_ipos[body, 2] *= v.com_height_factor
+    mu = v.friction if v.friction is not None else scenario_friction
+    if mu is not None:  # as MujocoPlant.set_friction
+        m.geom_friction[model.ground_and_wheel_geoms(m), 0] = mu
+    return m
+
+
+def _copy(m: mujoco.MjModel) -> mujoco.MjModel:
+    return copy.deepcopy(m)
+
+
+def make_variant_controller(name: str, p, scenario: Scenario, v: Variant):
+    """The controller an episode of this variant uses (tilt gains scaled by gain_scale)."""
+    overrides = dict(scenario.controller)
+    if name == "lqr" and (v.gain_scale != 1.0 or v.initial_fraction is not None):
+        raise BatchError(
+            "gain_scale and initial_fraction act on the backstepping tilt gains and estimates; LQR has neither"
+        )
+    if v.gain_scale != 1.0:
+        base = catalog.backstepping_config(name, overrides)
+        overrides["c3"] = base.c3 * v.gain_scale
+        overrides["c4"] = base.c4 * v.gain_scale
+    if v.initial_fraction is not None:
+        overrides["initial_fraction"] = v.initial_fraction
+    return catalog.make_controller(name, p, overrides)
+
+
+def variant_scenario(scenario: Scenario, v: Variant) -> Scenario:
+    """The scenario with this variant's initial tilt and ground friction."""
+    zeta0 = scenario.zeta0.copy()
+    if v.alpha0_deg is not None:
+        zeta0[2] = math.radians(v.alpha0_deg)
+    friction = v.friction if v.friction is not None else scenario.friction
+    return dataclasses.replace(scenario, zeta0=zeta0, friction=friction)
+
+
+def check_supported(scenario: Scenario, controller: str) -> None:
+    """Raise BatchError for a controller the batch cannot build (every scenario is supported)."""
+    if controller not in catalog.CONTROLLERS:
+        raise BatchError(f"unknown controller {controller!r}; available: {', '.join(catalog.CONTROLLERS)}")
+
+
+def _one(scenario: Scenario, controller: str, base: mujoco.MjModel, v: Variant) -> dict:
+    plant = plants.MujocoPlant(variant_model(base, v, scenario.friction))
+    ctrl = make_variant_controller(controller, plant.params, scenario, v)
+    summary = metrics.summarize(run_episode(plant, ctrl, variant_scenario(scenario, v), engine="compiled"))
+    return summary
+
+
+def run_batch(
+    scenario: Scenario,
+    controller: str,
+    variants: list[Variant],
+    model_path=None,
+    nthread: int = 1,
+    timings: dict | None = None,
+) -> list[dict]:
+    """Run len(variants) episodes, nthread at a time; one summary dict per episode (metrics.summarize).
+
+    timings, if given, receives the wall seconds and the number of simulated steps.
+    """
+    check_supported(scenario, controller)
+    base = model.load_model(model_path)
+    t0 = time.perf_counter()
+    if nthread == 1:
+        out = [_one(scenario, controller, base, v) for v in variants]
+    else:
+        with concurrent.futures.ThreadPoolExecutor(nthread) as pool:
+            out = list(pool.map(lambda v: _one(scenario, controller, base, v), variants))
+    if timings is not None:
+        steps = sum(int(round(s["t_end_s"] / base.opt.timestep)) for s in out)
+        timings.update(loop_s=time.perf_counter() - t0, sim_steps=steps)
+    return out

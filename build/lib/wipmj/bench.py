@@ -1,0 +1,152 @@
+"""Throughput benchmark (``wipmj bench``, ``scripts/bench.py``): ratios measured side by side.
+
+Each figure is the median of `repeats` runs, interleaved (raw, closed loop, logged, analytic,
+batch raw, batch closed loop, then again), so machine noise hits all of them alike.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures
+import statistics
+import tempfile
+import time
+from pathlib import Path
+
+import mujoco
+import mujoco.batch
+import numpy as np
+
+from wipmj import assembly, batch, model, plants, rolling, scenario
+from wipmj.runner import run_episode
+
+
+def _raw(mj: mujoco.MjModel, steps: int) -> float:
+    p = model.extract_params(mj)
+    d = mujoco.MjData(mj)
+    rolling.set_state(mj, d, p, rolling.Indices(mj), np.zeros(3), np.zeros(3), p.R)
+    mujoco.mj_forward(mj, d)
+    t0 = time.perf_counter()
+    for _ in range(steps):
+        mujoco.mj_step(mj, d)
+    return steps / (time.perf_counter() - t0)
+
+
+def _episode(
+    plant_name: str, seconds: float, mcap: Path | None = None, log_rate: float | None = None, engine: str = "auto"
+):
+    """(steps/s, episode, plant) of one paper-scenario episode of the paper's law."""
+    sc = scenario.replace_duration(scenario.load("paper"), seconds)
+    plant, ctrl = assembly.build(plant_name, None, "backstepping", sc)
+    sinks = assembly.episode_sinks(None, plant, ctrl, sc, mcap_path=mcap, log_rate=log_rate) if mcap else []
+    t0 = time.perf_counter()
+    ep = run_episode(plant, ctrl, sc, sinks=sinks, engine=engine)
+    for s in sinks:
+        s.close()
+    return ep.n / (time.perf_counter() - t0), ep, plant
+
+
+def _replay(ep, plant) -> float:
+    """Steps/s of an open-loop replay of the episode's own wheel torques, compiled, from the same start."""
+    from wipmj import engine
+
+    sc = scenario.replace_duration(scenario.load("paper"), ep.t_end_s)
+    plant.reset(sc.zeta0, sc.zeta_dot0)
+    tau = np.ascontiguousarray(ep.tau_wheels)
+    m, d = plant.model, plant.data
+    t0 = time.perf_counter()
+    engine.replay(m._address, d._address, d.ctrl, plant._act[0], plant._act[1], tau)
+    return len(tau) / (time.perf_counter() - t0)
+
+
+def _batch(n: int, seconds: float, nthread: int, replay: bool = False) -> float:
+    """Sim-steps/s of n paper episodes of the paper's law on nthread threads (compiled engine, set-up
+    included), or of the open-loop replay of their own torques (replay=True, the physics work alone)."""
+    from wipmj import engine
+
+    sc = scenario.replace_duration(scenario.load("paper"), seconds)
+    rng = np.random.default_rng(0)
+    variants = [batch.Variant(alpha0_deg=float(a)) for a in rng.uniform(5, 15, n)]
+    if not replay:
+        timings: dict = {}
+        t0 = time.perf_counter()
+        batch.run_batch(sc, "backstepping", variants, nthread=nthread, timings=timings)
+        return timings["sim_steps"] / (time.perf_counter() - t0)
+    jobs = []
+    for v in variants:  # record each episode's torques, then replay them all from the same starts
+        rate, ep, plant = _episode_variant(sc, v)
+        jobs.append((plant, np.ascontiguousarray(ep.tau_wheels)))
+
+    def go(job):
+        plant, tau = job
+        plant.reset(sc.zeta0, sc.zeta_dot0)
+        engine.replay(plant.model._address, plant.data._address, plant.data.ctrl, plant._act[0], plant._act[1], tau)
+        return len(tau)
+
+    t0 = time.perf_counter()
+    with concurrent.futures.ThreadPoolExecutor(nthread) as pool:
+        steps = sum(pool.map(go, jobs))
+    return steps / (time.perf_counter() - t0)
+
+
+def _episode_variant(sc, v):
+    plant = plants.MujocoPlant(batch.variant_model(model.load_model(), v, sc.friction))
+    ctrl = batch.make_variant_controller("backstepping", plant.params, sc, v)
+    vsc = batch.variant_scenario(sc, v)
+    t0 = time.perf_counter()
+    ep = run_episode(plant, ctrl, vsc)
+    return ep.n / (time.perf_counter() - t0), ep, plant
+
+
+def run(repeats: int = 3, seconds: float = 20.0, n_batch: int = 32, nthread: int = 2) -> dict:
+    """All throughput figures and their ratios (JSON-ready)."""
+    mj = model.load_model()
+    keys = ("raw", "closed", "replay", "python", "logged", "logged100", "analytic", "batch1", "batch", "batch_replay")
+    runs: dict[str, list[float]] = {k: [] for k in keys}
+    _episode("mujoco", 0.1)  # load the compiled engine before timing anything
+    _episode("full", 0.1)
+    batch_s = 10.0
+    with tempfile.TemporaryDirectory() as tmp:
+        for _ in range(repeats):
+            runs["raw"].append(_raw(mj, int(seconds * 1000)))
+            rate, ep, plant = _episode("mujoco", seconds)
+            runs["closed"].append(rate)
+            runs["replay"].append(_replay(ep, plant))
+            runs["python"].append(_episode("mujoco", seconds, engine="python")[0])
+            runs["logged"].append(_episode("mujoco", seconds, Path(tmp) / "bench.mcap")[0])
+            runs["logged100"].append(_episode("mujoco", seconds, Path(tmp) / "bench100.mcap", log_rate=100.0)[0])
+            runs["analytic"].append(_episode("full", seconds)[0])
+            runs["batch1"].append(_batch(n_batch, batch_s, 1))
+            runs["batch"].append(_batch(n_batch, batch_s, nthread))
+            runs["batch_replay"].append(_batch(n_batch, batch_s, nthread, replay=True))
+    med = {k: statistics.median(v) for k, v in runs.items()}
+    return {
+        "raw_steps_per_s": med["raw"],
+        "closed_loop_steps_per_s": med["closed"],
+        "replay_steps_per_s": med["replay"],
+        "python_closed_loop_steps_per_s": med["python"],
+        "logged_steps_per_s": med["logged"],
+        "logged_100hz_steps_per_s": med["logged100"],
+        "analytic_steps_per_s": med["analytic"],
+        "batch_1thread_steps_per_s": med["batch1"],
+        "batch_closed_loop_steps_per_s": med["batch"],
+        "batch_replay_steps_per_s": med["batch_replay"],
+        # The compiled closed loop against the physics work alone (the same torques replayed open loop).
+        "closed_loop_vs_replay": med["closed"] / med["replay"],
+        "python_closed_loop_ratio": med["python"] / med["replay"],
+        "analytic_vs_mujoco": med["analytic"] / med["closed"],
+        "batch_scaling": med["batch"] / med["batch1"],
+        "batch_vs_replay": med["batch"] / med["batch_replay"],
+        "closed_loop_ratio": med["closed"] / med["raw"],
+        "logged_ratio": med["logged"] / med["raw"],
+        "logged_100hz_ratio": med["logged100"] / med["raw"],
+        "settings": {
+            "repeats": repeats,
+            "episode_s": seconds,
+            "n_batch": n_batch,
+            "nthread": nthread,
+            "batch_episode_s": batch_s,
+            "controller": "backstepping",
+            "scenario": "paper",
+            "engine": "compiled (wipmj.engine) unless named python",
+        },
+    }

@@ -1,0 +1,67 @@
+"""Controllers by name, built from the robot's parameters and a scenario's overrides."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from controllers import AdaptiveBackstepping, BacksteppingConfig, Lqr
+from controllers.speed_loop import SpeedLoop
+from wipmj import analytic
+from wipmj.model import WipParams
+
+DESCRIPTIONS = {
+    "backstepping": "the paper's adaptive backstepping, eqs. (19)-(30), (39)-(50) as printed (typos fixed)",
+    "backstepping-weighted": "ours: paper regressors, Lyapunov function weighted by m11 and varpi",
+    "backstepping-safe": "the paper's law + estimate bounds, leakage and adaptation frozen under saturation",
+    "backstepping-full": "ours: the weighted law with regressors exact for the full model",
+    "backstepping-fixed": "the paper's law, adaptation off, exact (paper-model) parameters",
+    "backstepping-speed": "the paper's law + an outer speed loop setting alpha_d (not in the paper)",
+    "backstepping-normalised": "the paper's law with per-parameter adaptation gains scaled to each parameter",
+    "lqr": "LQR on the linearised full model for tilt and speed, PD on heading",
+}
+# What each backstepping controller sets on top of BacksteppingConfig() (the paper's law).
+VARIANTS = {
+    "backstepping": {},
+    "backstepping-weighted": {"law": "weighted", "c4": 30.0, "gamma_tilt": 5.0},
+    "backstepping-safe": {"bounds": True, "leakage": 0.05, "freeze_on_saturation": True},
+    "backstepping-full": {"law": "full", "c4": 30.0, "gamma_heading": 0.05, "gamma_tilt": 0.002},
+    "backstepping-fixed": {"adapt": False, "initial_fraction": 1.0},
+    "backstepping-normalised": {"normalised_gains": True, "gamma_heading": 0.5, "gamma_tilt": 0.1},
+}
+CONTROLLERS = tuple(DESCRIPTIONS)
+
+
+def linearise_forward_tilt(p: WipParams) -> tuple[np.ndarray, np.ndarray]:
+    """(A, B) of x = [alpha, alpha_dot, v], u = tau2 (forward force) for the full model at rest, upright."""
+
+    def f(x, u):
+        z, zd = np.array([0.0, 0.0, x[0]]), np.array([0.0, x[2], x[1]])
+        acc = analytic.accel(p, z, zd, np.array([0.5 * p.R * u, 0.5 * p.R * u]), "full")
+        return np.array([x[1], acc[2], acc[1]])
+
+    h = 1e-6
+    x0 = np.zeros(3)
+    A = np.column_stack([(f(x0 + h * e, 0.0) - f(x0 - h * e, 0.0)) / (2 * h) for e in np.eye(3)])
+    B = ((f(x0, h) - f(x0, -h)) / (2 * h)).reshape(3, 1)
+    return A, B
+
+
+def make_controller(name: str, p: WipParams, overrides: dict | None = None):
+    """A controller by name; scenario [controller] overrides apply to the backstepping family."""
+    if name not in DESCRIPTIONS:
+        raise ValueError(f"unknown controller {name!r}; available: {', '.join(CONTROLLERS)}")
+    if name == "lqr":
+        A, B = linearise_forward_tilt(p)
+        return Lqr(A, B, p.m11_upright, name=name)
+    if name == "backstepping-speed":
+        inner = make_controller("backstepping", p, overrides)
+        return SpeedLoop(inner, name=name)
+    return AdaptiveBackstepping(p, backstepping_config(name, overrides), name=name)
+
+
+def backstepping_config(name: str, overrides: dict | None = None) -> BacksteppingConfig:
+    """The configuration of a backstepping controller by name, with a scenario's overrides."""
+    base = VARIANTS["backstepping" if name == "backstepping-speed" else name]
+    return dataclasses.replace(BacksteppingConfig(), **{**base, **(overrides or {})})

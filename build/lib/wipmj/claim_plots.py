@@ -1,0 +1,160 @@
+"""Figures of the claims suite: one PNG per claim, the three plants overlaid (wipmj/claims.py)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from wipmj import claims  # noqa: E402
+from wipmj.plants import PLANTS  # noqa: E402
+
+COLORS = {"mujoco": "tab:blue", "full": "tab:orange", "paper": "tab:green"}
+
+
+def _save(fig, path: Path) -> str:
+    fig.tight_layout()
+    fig.savefig(path, dpi=80)
+    plt.close(fig)
+    return path.name
+
+
+def plot_all(episodes: dict, ctrl_for, out: Path) -> dict[str, str]:
+    """Write every figure into out; returns claim id -> file name."""
+    names = {}
+    series = {}
+    for plant in PLANTS:
+        ep = episodes.get(("main", plant))
+        if ep is not None and ep.n > 1:
+            series[plant] = (ep, claims.lyapunov_series(ctrl_for(plant, ()), ep))
+    for cid, v, n in (("theorem1-lyapunov", "V2", "N2"), ("theorem2-lyapunov", "V4", "N4")):
+        fig, axes = plt.subplots(1, 2, figsize=(11, 4))
+        for plant, (_, s) in series.items():
+            axes[0].semilogy(s["t"], s[v], color=COLORS[plant], label=plant)
+            axes[1].plot(s["t"], s[v] - s[n], color=COLORS[plant], label=plant)
+        axes[0].set_title(f"{v}(t) (paper's Lyapunov function, parameter terms included)", fontsize=9)
+        axes[1].set_title(f"{v}(t) minus the integral of the terms the theorem neglects", fontsize=9)
+        for ax in axes:
+            ax.set_xlabel("time [s]")
+            ax.grid(alpha=0.3)
+        axes[0].legend(fontsize=8, loc="upper right")
+        names[cid] = _save(fig, out / f"{cid}.png")
+
+    fig, axes = plt.subplots(2, 2, figsize=(11, 6), sharex=True)
+    for plant, (_, s) in series.items():
+        for i, ax in enumerate(axes.ravel()):
+            ax.plot(s["t"], s["z"][i], color=COLORS[plant], lw=0.9, label=plant)
+    for i, ax in enumerate(axes.ravel()):
+        ax.set_ylabel(f"z{i + 1} [{'rad' if i % 2 == 0 else 'rad/s'}]")
+        ax.grid(alpha=0.3)
+    axes[0, 0].legend(fontsize=8)
+    for ax in axes[-1]:
+        ax.set_xlabel("time [s]")
+    names["tracking-converges"] = _save(fig, out / "tracking-converges.png")
+
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
+    for plant, (ep, s) in series.items():
+        cfg = ctrl_for(plant, ()).config
+        dt = float(ep.t[1] - ep.t[0])
+        for ax, (ca, cb), (ia, ib), v in (
+            (axes[0], (cfg.c1, cfg.c2), (0, 1), "V2"),
+            (axes[1], (cfg.c3, cfg.c4), (2, 3), "V4"),
+        ):
+            ax.plot(
+                s["t"], np.cumsum(ca * s["z"][ia] ** 2 + cb * s["z"][ib] ** 2) * dt, color=COLORS[plant], label=plant
+            )
+            ax.axhline(s[v][0], color=COLORS[plant], ls="--", lw=0.8)
+    axes[0].set_title("heading: integral of c1 z1^2 + c2 z2^2 (dashed: V2(0))", fontsize=9)
+    axes[1].set_title("tilt: integral of c3 z3^2 + c4 z4^2 (dashed: V4(0))", fontsize=9)
+    for ax in axes:
+        ax.set_xlabel("time [s]")
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=8, loc="lower right")
+    names["l2-bound"] = _save(fig, out / "l2-bound.png")
+
+    for cid, part in (("theorem1-bounded", "heading"), ("theorem2-bounded", "tilt")):
+        fig, axes = plt.subplots(1, 2, figsize=(11, 4), sharey=True)
+        for ax, key in zip(axes, ("long", "long-noisy")):
+            for plant in PLANTS:
+                ep = episodes.get((key, plant))
+                if ep is None or ep.n < 2:
+                    continue
+                ctrl = ctrl_for(plant, ())
+                sl = slice(0, ctrl.n_heading) if part == "heading" else slice(ctrl.n_heading, None)
+                ax.plot(ep.t, ep.estimates[:, sl] / ctrl.true_state[sl], color=COLORS[plant], lw=0.8)
+            ax.set_title(f"{part} estimates / true value, {'paper' if key == 'long' else 'noisy-sensors'}", fontsize=9)
+            ax.set_xlabel("time [s]")
+            ax.grid(alpha=0.3)
+        axes[0].plot([], [], color="k", label="one line per estimate; colour = plant")
+        axes[0].legend(fontsize=8)
+        names[cid] = _save(fig, out / f"{cid}.png")
+
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
+    for plant in PLANTS:
+        ep = episodes.get(("long", plant))
+        if ep is not None and ep.n > 1:
+            axes[0].plot(ep.t, ep.truth[:, 1], color=COLORS[plant], label=plant)
+            axes[1].plot(ep.t, ep.truth[:, 4], color=COLORS[plant], label=plant)
+    axes[0].set_ylabel("distance s [m]")
+    axes[1].set_ylabel("speed v [m/s]")
+    for ax in axes:
+        ax.set_xlabel("time [s]")
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=8)
+    names["theorem3-bounded-signals"] = _save(fig, out / "theorem3-bounded-signals.png")
+
+    fig, axes = plt.subplots(1, len(PLANTS), figsize=(13, 3.8), sharey=True)
+    for ax, plant in zip(axes, PLANTS):
+        for f, ls in zip(claims.FRACTIONS, ("-", "--", ":")):
+            ep = episodes.get((f"fraction={f:g}", plant))
+            if ep is not None and ep.n > 1:
+                ax.plot(ep.t, np.degrees(ep.truth[:, 2]), ls, color=COLORS[plant], label=f"estimates start at {f:g} x")
+        ax.set_title(plant, fontsize=9)
+        ax.set_xlabel("time [s]")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7, loc="upper right")
+    axes[0].set_ylabel("tilt alpha [deg]")
+    names["remark3-no-prior"] = _save(fig, out / "remark3-no-prior.png")
+
+    fig, axes = plt.subplots(2, len(PLANTS), figsize=(13, 7))
+    for col, plant in enumerate(PLANTS):
+        for row, (grid, index, tol, ref_col) in enumerate(
+            (
+                (claims.HEADING_GRID, 0, claims.metrics.HEADING_TOL_RAD, 0),
+                (claims.TILT_GRID, 2, np.radians(claims.metrics.TILT_TOL_DEG), None),
+            )
+        ):
+            (ka, va), (kb, vb) = grid.items()
+            times = [
+                [
+                    claims._converge_time(episodes.get((f"{ka}={a:g},{kb}={b:g}", plant)), index, tol, ref_col)
+                    for b in vb
+                ]
+                for a in va
+            ]
+            table = np.array([[np.nan if t is None else t for t in row_] for row_ in times])
+            ax = axes[row, col]
+            im = ax.imshow(table, origin="lower", cmap="viridis")
+            ax.set_xticks(range(len(vb)), [f"{b:g}" for b in vb])
+            ax.set_yticks(range(len(va)), [f"{a:g}" for a in va])
+            ax.set_xlabel(kb)
+            ax.set_ylabel(ka)
+            for i in range(len(va)):
+                for j in range(len(vb)):
+                    ax.text(
+                        j,
+                        i,
+                        "-" if np.isnan(table[i, j]) else f"{table[i, j]:.2f}",
+                        ha="center",
+                        va="center",
+                        color="w",
+                        fontsize=8,
+                    )
+            ax.set_title(f"{plant}: {'heading' if row == 0 else 'tilt'} convergence time [s]", fontsize=9)
+            fig.colorbar(im, ax=ax, shrink=0.8)
+    names["remark-gains"] = _save(fig, out / "remark-gains.png")
+    return names

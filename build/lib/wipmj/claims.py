@@ -1,0 +1,509 @@
+"""``wipmj validate --suite claims``: the paper's claims about its own law, checked one by one on each plant.
+
+Each claim has an id, the paper's equation or theorem, what is measured, and holds / fails
+(None with the reason when it cannot be evaluated).  docs/claims.md gives the reasoning for
+every criterion; the controller is always ``backstepping`` (the paper's law, docs/controller.md).
+"""
+
+from __future__ import annotations
+
+import concurrent.futures
+import dataclasses
+import math
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from wipmj import metrics
+from wipmj.plants import PLANTS
+from wipmj.progress import bar
+
+CONTROLLER = "backstepping"
+LONG_S = 60.0  # the boundedness claims need long runs to show drift
+# Convergence of the error coordinates: final RMS over the last TAIL_S below these.
+TAIL_S = 2.0
+Z_TOL = {"z1": 0.01, "z2": 0.03, "z3": math.radians(0.5), "z4": 0.03}  # rad, rad/s, rad, rad/s
+LYAPUNOV_REL_TOL = 1e-3  # "non-increasing up to integration error": rises below this share of V(0)
+DRIFT_PER_MIN = 0.1  # bounded estimates: late drift below 10 % of the true value per minute
+FRACTIONS = (0.0, 0.5, 2.0)  # remark 3: initial estimates without prior information
+HEADING_GRID = {"c1": (1.5, 3.0, 6.0), "c2": (1.5, 3.0, 6.0)}
+TILT_GRID = {"c3": (5.0, 10.0, 20.0), "c4": (10.0, 20.0, 40.0)}
+GRID_S = 10.0
+
+CLAIMS = {
+    "theorem1-lyapunov": ("Theorem 1, eqs. (31)-(33)", "V2(t) - integral of the neglected dm11/dt terms, largest rise"),
+    "theorem2-lyapunov": (
+        "Theorem 2, eqs. (51)-(53)",
+        "V4(t) - integral of the neglected dvarpi/dt terms, largest rise",
+    ),
+    "theorem1-bounded": ("Theorem 1", "heading estimates and tau1 over 60 s: finite, m11_hat > 0, late drift"),
+    "theorem2-bounded": ("Theorem 2", "tilt estimates and tau2 over 60 s: finite, varpi_hat > 0, late drift"),
+    "tracking-converges": ("Theorems 1-2", "z1 ... z4: RMS over the last 2 s"),
+    "l2-bound": ("eqs. (36), (56)", "integral of c1 z1^2 + c2 z2^2 (c3 z3^2 + c4 z4^2) against V2(0) (V4(0))"),
+    "theorem3-bounded-signals": ("Theorem 3", "s and v over 60 s: growth of s, spread of v over the last 20 s"),
+    "remark3-no-prior": ("Remark 3", "convergence with initial estimates at 0, 0.5 and 2 x their true values"),
+    "remark-gains": ("Remarks 3(ii), 4(ii)", "convergence time over a 3 x 3 grid of (c1, c2) and of (c3, c4)"),
+}
+
+
+# What the paper proves for its own model and our implementation must reproduce there: the Lyapunov
+# identities on the paper plant (up to integration error and the terms the theorems neglect).  Every
+# other result is a finding, reported as holds / fails, and does not fail the run.
+MUST_HOLD = ("theorem1-lyapunov", "theorem2-lyapunov")
+
+
+class ClaimsError(ValueError):
+    """Input that makes the claims suite unusable (a bad --case, a model that makes a claim undefined)."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Task:
+    key: str  # which experiment this episode belongs to
+    scenario: str
+    plant: str
+    duration_s: float
+    overrides: tuple = ()  # controller overrides, as (key, value) pairs
+
+
+def plan(duration_s: float | None, long_s: float | None) -> list[Task]:
+    """Every episode the claims need, on each plant."""
+    short = duration_s or 20.0
+    long_ = long_s or LONG_S
+    grid_s = min(GRID_S, short)
+    tasks = []
+    for plant in PLANTS:
+        tasks.append(Task("main", "paper", plant, short))
+        tasks.append(Task("long", "paper", plant, long_))
+        tasks.append(Task("long-noisy", "noisy-sensors", plant, long_))
+        for f in FRACTIONS:
+            tasks.append(Task(f"fraction={f:g}", "paper", plant, short, (("initial_fraction", f),)))
+        for grid in (HEADING_GRID, TILT_GRID):
+            (ka, va), (kb, vb) = grid.items()
+            for a in va:
+                for b in vb:
+                    tasks.append(Task(f"{ka}={a:g},{kb}={b:g}", "paper", plant, grid_s, ((ka, a), (kb, b))))
+    return tasks
+
+
+def run_task(task: Task, model_path: str | None, engine: str = "auto"):
+    """Worker: one episode of the paper's law (no logs)."""
+    from wipmj import assembly, scenario
+    from wipmj.runner import run_episode
+
+    sc = scenario.replace_duration(scenario.load(task.scenario), task.duration_s)
+    plant, ctrl = assembly.build(task.plant, model_path, CONTROLLER, sc, dict(task.overrides))
+    ep = run_episode(plant, ctrl, sc, engine=engine)
+    ep.sensors, ep.qpos, ep.qvel, ep.normal_forces = (a[:0] for a in (ep.sensors, ep.qpos, ep.qvel, ep.normal_forces))
+    return task, ep
+
+
+def check_model(model_path: str | None) -> None:
+    """ClaimsError if the robot's parameters make the paper's quantities undefined."""
+    from wipmj import model
+
+    p = model.extract_params(model.load_model(model_path))
+    if not p.m23 > 0:
+        raise ClaimsError(f"M L = {p.m23:g}: the paper's varpi = m22 m33/(M L cos a) - M L cos a needs M L > 0")
+    if not p.m22 * p.m33 - p.m23**2 > 0:
+        raise ClaimsError("m22 m33 - (M L)^2 <= 0: varpi(0) must be positive for the paper's tilt design")
+
+
+# --- what is measured ------------------------------------------------------------------------
+
+
+def lyapunov_series(ctrl, ep) -> dict:
+    """V2(t), V4(t) from the true state and estimates, and the integrals of what the theorems neglect.
+
+    The neglected part is dV/dt through m11(alpha), varpi(alpha) alone (z and estimates fixed):
+    N = dV/dalpha|truth * alpha_dot, by central differences.
+    """
+    truth, ref, x = ep.truth.T, ep.reference.T, ep.estimates.T
+    zeta, zeta_dot = truth[:3], truth[3:]
+    rt, ra = (ref[0], ref[1], ref[2]), (ref[3], ref[4], ref[5])
+    z = ctrl.errors(zeta, zeta_dot, rt, ra, x)
+    alpha = zeta[2]
+    v2, v4 = ctrl.lyapunov_parts(alpha, z, x)
+    h = 1e-6
+    up, down = ctrl.lyapunov_parts(alpha, z, x, alpha + h), ctrl.lyapunov_parts(alpha, z, x, alpha - h)
+    dt = float(ep.t[1] - ep.t[0]) if ep.n > 1 else 0.0
+
+    def integral(rate):  # trapezoid, from 0 to each sample
+        return np.concatenate([[0.0], np.cumsum(0.5 * (rate[1:] + rate[:-1]) * dt)])
+
+    cfg = ctrl.config
+    out = {"t": ep.t, "z": z, "V2": v2, "V4": v4}
+    for name, i, v, (ca, cb), (ia, ib) in (
+        ("2", 0, v2, (cfg.c1, cfg.c2), (0, 1)),
+        ("4", 1, v4, (cfg.c3, cfg.c4), (2, 3)),
+    ):
+        out[f"N{name}"] = integral((up[i] - down[i]) / (2 * h) * zeta_dot[2])
+        # The theorem's identity V_dot = -sum c z^2 + neglected, integrated: zero up to integration error
+        # on the model it was derived for, the model error elsewhere.
+        out[f"R{name}"] = v - v[0] - out[f"N{name}"] + integral(ca * z[ia] ** 2 + cb * z[ib] ** 2)
+    return out
+
+
+def largest_rise(t: np.ndarray, y: np.ndarray) -> tuple[float, float]:
+    """(largest rise of y above its running minimum, when it peaks)."""
+    if len(y) == 0:
+        return math.nan, math.nan
+    rise = y - np.minimum.accumulate(y)
+    i = int(np.argmax(rise))
+    return float(rise[i]), float(t[i])
+
+
+def _claim(cid, plant, scenario, holds, detail, figure, **measured) -> dict:
+    eq, what = CLAIMS[cid]
+    return {
+        "id": cid,
+        "equation": eq,
+        "measured": what,
+        "plant": plant,
+        "scenario": scenario,
+        "holds": holds,
+        "detail": detail,
+        "figure": figure,
+        "values": measured,
+    }
+
+
+def evaluate(episodes: dict, ctrl_for, figures: dict[str, str]) -> list[dict]:
+    """The claim rows, per claim and plant (episodes keyed by (task key, plant))."""
+    rows = []
+    for plant in PLANTS:
+        ep = episodes.get(("main", plant))
+        ctrl = ctrl_for(plant, ())
+        series = lyapunov_series(ctrl, ep) if ep is not None and ep.n > 1 else None
+        for cid, v, n, r in (("theorem1-lyapunov", "V2", "N2", "R2"), ("theorem2-lyapunov", "V4", "N4", "R4")):
+            if series is None:
+                rows.append(_claim(cid, plant, "paper", None, "no episode", figures.get(cid)))
+                continue
+            corrected = series[v] - series[n]
+            rise, when = largest_rise(series["t"], corrected)
+            raw_rise, raw_when = largest_rise(series["t"], series[v])
+            v0 = float(series[v][0])
+            residual = float(np.abs(series[r]).max())
+            saturated = bool(ep.saturated.any())
+            holds = ep.status == "ok" and rise <= LYAPUNOV_REL_TOL * v0
+            rows.append(
+                _claim(
+                    cid,
+                    plant,
+                    "paper",
+                    holds,
+                    f"{v}(0) = {v0:.4g}; {v} - neglected rises by at most {rise:.3g} ({rise / v0:.1e} of {v}(0)) "
+                    f"at t = {when:.2f} s; {v} itself by {raw_rise:.3g} at {raw_when:.2f} s; identity residual "
+                    f"{residual:.2g} ({residual / v0:.1e} of {v}(0))"
+                    + ("; motors saturated (the identity assumes they do not)" if saturated else ""),
+                    figures.get(cid),
+                    V0=v0,
+                    largest_rise=rise,
+                    largest_rise_t_s=when,
+                    largest_rise_raw=raw_rise,
+                    largest_rise_raw_t_s=raw_when,
+                    neglected_integral=float(series[n][-1]),
+                    identity_residual=residual,
+                    status=ep.status,
+                )
+            )
+        rows.append(_tracking(plant, ep, series, figures.get("tracking-converges")))
+        rows.extend(_l2(plant, ep, series, ctrl, figures.get("l2-bound")))
+        for key, scenario in (("long", "paper"), ("long-noisy", "noisy-sensors")):
+            rows.extend(_bounded(plant, scenario, episodes.get((key, plant)), ctrl, figures))
+        rows.append(_signals(plant, episodes.get(("long", plant)), figures.get("theorem3-bounded-signals")))
+        rows.append(_no_prior(plant, episodes, figures.get("remark3-no-prior")))
+        rows.append(_gains(plant, episodes, figures.get("remark-gains")))
+    return rows
+
+
+def _tail(ep) -> np.ndarray:
+    return ep.t >= ep.t_end_s - TAIL_S
+
+
+def _tracking(plant, ep, series, figure) -> dict:
+    if series is None:
+        return _claim("tracking-converges", plant, "paper", None, "no episode", figure)
+    tail = _tail(ep)
+    rms = {k: float(np.sqrt(np.mean(series["z"][i][tail] ** 2))) for i, k in enumerate(Z_TOL)}
+    holds = ep.status == "ok" and all(rms[k] <= Z_TOL[k] for k in Z_TOL)
+    detail = ", ".join(f"{k} {rms[k]:.1e} (<= {Z_TOL[k]:.1e})" for k in Z_TOL) + f" over the last {TAIL_S:g} s"
+    return _claim(
+        "tracking-converges", plant, "paper", holds, detail, figure, **{f"rms_{k}": v for k, v in rms.items()}
+    )
+
+
+def _l2(plant, ep, series, ctrl, figure) -> list[dict]:
+    """int_0^T sum c_i z_i^2 dt <= V(0) - V(T) <= V(0): integrating V_dot <= -sum c z^2, any z(0)."""
+    if series is None:
+        return [_claim("l2-bound", plant, "paper", None, "no episode", figure)]
+    cfg = ctrl.config
+    dt = float(ep.t[1] - ep.t[0])
+    z = series["z"]
+    rows = []
+    for sub, (ca, cb), (ia, ib), v in (
+        ("heading", (cfg.c1, cfg.c2), (0, 1), "V2"),
+        ("tilt", (cfg.c3, cfg.c4), (2, 3), "V4"),
+    ):
+        integral = float(np.sum(ca * z[ia] ** 2 + cb * z[ib] ** 2) * dt)
+        v0 = float(series[v][0])
+        holds = ep.status == "ok" and integral <= v0
+        row = _claim(
+            "l2-bound",
+            plant,
+            "paper",
+            holds,
+            f"{sub}: integral {integral:.4g} vs {v}(0) = {v0:.4g} (ratio {integral / v0:.3f})",
+            figure,
+            subsystem=sub,
+            integral=integral,
+            V0=v0,
+        )
+        rows.append(row)
+    return rows
+
+
+def _bounded(plant, scenario, ep, ctrl, figures) -> list[dict]:
+    rows = []
+    for cid, part in (
+        ("theorem1-bounded", slice(0, ctrl.n_heading)),
+        ("theorem2-bounded", slice(ctrl.n_heading, None)),
+    ):
+        if ep is None or ep.n < 2:
+            rows.append(_claim(cid, plant, scenario, None, "no episode", figures.get(cid)))
+            continue
+        names = ep.estimate_names[part]
+        x = ep.estimates[:, part]
+        tau = ep.tau_generalized[:, 0 if cid == "theorem1-bounded" else 1]
+        truth = ctrl.true_state[part]
+        inertia = "m11" if cid == "theorem1-bounded" else "varpi"
+        k = names.index(inertia)
+        x_min = float(x[:, k].min())
+        late = ep.t >= ep.t_end_s / 2
+        slope = np.polyfit(ep.t[late], x[late], 1)[0] if late.sum() > 2 else np.full(len(names), np.nan)
+        drift = np.abs(slope) * 60.0 / np.abs(truth)  # share of the true value per minute
+        worst = int(np.nanargmax(drift))
+        finite = bool(np.all(np.isfinite(x)) and np.all(np.isfinite(tau)))
+        holds = ep.status == "ok" and finite and x_min > 0 and bool(np.all(drift <= DRIFT_PER_MIN))
+        rows.append(
+            _claim(
+                cid,
+                plant,
+                scenario,
+                holds,
+                f"{ep.status} over {ep.t_end_s:.0f} s; min {inertia}_hat {x_min:.4g}; peak |tau| "
+                f"{np.abs(tau).max():.3g}; largest late drift {names[worst]} {100 * drift[worst]:.1f} %/min "
+                f"of its true value (limit {100 * DRIFT_PER_MIN:.0f})",
+                figures.get(cid),
+                min_inertia_estimate=x_min,
+                peak_abs_tau=float(np.abs(tau).max()),
+                drift_per_min={n: float(d) for n, d in zip(names, drift)},
+                final={n: float(v) for n, v in zip(names, x[-1])},
+                true={n: float(v) for n, v in zip(names, truth)},
+                status=ep.status,
+            )
+        )
+    return rows
+
+
+def _signals(plant, ep, figure) -> dict:
+    if ep is None or ep.n < 2:
+        return _claim("theorem3-bounded-signals", plant, "paper", None, "no episode", figure)
+    late = ep.t >= ep.t_end_s - 20.0
+    s, v = ep.truth[:, 1], ep.truth[:, 4]
+    growth = float(np.polyfit(ep.t[late], s[late], 1)[0])  # m/s over the last 20 s
+    spread = float(np.ptp(v[late]))
+    # s grows without bound when it keeps growing linearly at a speed that does not decay to zero.
+    unbounded = abs(growth) > 0.01 and spread < 0.5 * abs(growth)
+    holds = ep.status == "ok" and not unbounded
+    return _claim(
+        "theorem3-bounded-signals",
+        plant,
+        "paper",
+        holds,
+        f"s grows at {growth:.3f} m/s over the last 20 s (s = {s[-1]:.2f} m at {ep.t_end_s:.0f} s); "
+        f"v spans {spread:.3f} m/s there, final {v[-1]:.3f} m/s" + (": s is unbounded" if unbounded else ""),
+        figure,
+        s_growth_m_s=growth,
+        v_spread_late_m_s=spread,
+        final_s_m=float(s[-1]),
+        final_v_m_s=float(v[-1]),
+    )
+
+
+def _converge_time(ep, index: int, tol: float, ref_col: int | None) -> float | None:
+    """Earliest t after which |x - x_ref| < tol to the end (None if not at the end)."""
+    if ep is None or ep.status != "ok" or ep.n == 0:
+        return None
+    err = ep.truth[:, index] - (ep.reference[:, ref_col] if ref_col is not None else 0.0)
+    inside = np.abs(err) < tol
+    if not inside[-1]:
+        return None
+    outside = np.flatnonzero(~inside)
+    return 0.0 if len(outside) == 0 else float(ep.t[outside[-1] + 1])
+
+
+def _no_prior(plant, episodes, figure) -> dict:
+    if any((f"fraction={f:g}", plant) not in episodes for f in FRACTIONS):
+        return _claim("remark3-no-prior", plant, "paper", None, "episodes missing", figure)
+    times = {}
+    for f in FRACTIONS:
+        ep = episodes.get((f"fraction={f:g}", plant))
+        times[f] = metrics.time_to_converge(ep) if ep is not None else None
+    holds = all(t is not None for t in times.values())
+    return _claim(
+        "remark3-no-prior",
+        plant,
+        "paper",
+        holds,
+        "t_converge " + ", ".join(f"{f:g}x: {'never' if t is None else f'{t:.2f} s'}" for f, t in times.items()),
+        figure,
+        t_converge_s={f"{f:g}": t for f, t in times.items()},
+    )
+
+
+def _gains(plant, episodes, figure) -> dict:
+    """Larger gains converge faster: convergence time non-increasing along each axis of each grid."""
+    keys = [
+        f"{ka}={a:g},{kb}={b:g}"
+        for g in (HEADING_GRID, TILT_GRID)
+        for (ka, va), (kb, vb) in [g.items()]
+        for a in va
+        for b in vb
+    ]
+    if any((k, plant) not in episodes for k in keys):
+        return _claim("remark-gains", plant, "paper", None, "episodes missing", figure)
+    detail, values, holds = [], {}, True
+    for grid, (index, tol, ref_col) in (
+        (HEADING_GRID, (0, metrics.HEADING_TOL_RAD, 0)),
+        (TILT_GRID, (2, math.radians(metrics.TILT_TOL_DEG), None)),
+    ):
+        (ka, va), (kb, vb) = grid.items()
+        table = np.full((len(va), len(vb)), np.nan)
+        for i, a in enumerate(va):
+            for j, b in enumerate(vb):
+                t = _converge_time(episodes.get((f"{ka}={a:g},{kb}={b:g}", plant)), index, tol, ref_col)
+                table[i, j] = math.inf if t is None else t
+        dt = 2e-3  # two samples
+        along_a = bool(np.all(np.diff(table, axis=0) <= dt))
+        along_b = bool(np.all(np.diff(table, axis=1) <= dt))
+        holds = holds and along_a and along_b
+        values[f"{ka}_{kb}"] = {"rows": list(va), "cols": list(vb), "t_converge_s": table.tolist()}
+        detail.append(
+            f"{ka}/{kb}: faster with larger {ka} {'yes' if along_a else 'no'}, with larger {kb} "
+            f"{'yes' if along_b else 'no'} (t {np.nanmin(table):.2f}-{np.nanmax(table):.2f} s)"
+        )
+    return _claim("remark-gains", plant, "paper", holds, "; ".join(detail), figure, **values)
+
+
+# --- the suite -------------------------------------------------------------------------------
+
+
+def run(
+    out_dir: Path,
+    model_path: str | None,
+    jobs: int,
+    ids: list[str] | None = None,
+    duration_s: float | None = None,
+    long_s: float | None = None,
+    progress=sys.stderr,
+    engine: str = "auto",
+) -> dict:
+    """Run every episode, evaluate the claims, write the figures; returns the report dictionary."""
+    from wipmj import catalog, model, plants, scenario
+
+    check_model(model_path)
+    tasks = sorted(plan(duration_s, long_s), key=lambda t: -t.duration_s)  # long ones first: balanced workers
+    episodes = {}
+    start = time.time()
+    shown = bar(len(tasks), "claims", enabled=progress is not None and progress is not False)
+    with shown, concurrent.futures.ProcessPoolExecutor(max_workers=jobs) as pool:
+        futures = [pool.submit(run_task, t, model_path, engine) for t in tasks]
+        for fut in concurrent.futures.as_completed(futures):
+            task, ep = fut.result()
+            episodes[(task.key, task.plant)] = ep
+            shown.set_postfix_str(f"{task.key} on {task.plant}: {ep.status}")
+            shown.update(1)
+    params = {}
+
+    def ctrl_for(plant, overrides):
+        if plant not in params:
+            sc = scenario.load("paper")
+            params[plant] = plants.make_plant(plant, model_path, sc).params
+        return catalog.make_controller(CONTROLLER, params[plant], dict(overrides))
+
+    figures_dir = out_dir / "figures"
+    figures_dir.mkdir(parents=True, exist_ok=True)
+    from wipmj import claim_plots
+
+    figures = claim_plots.plot_all(episodes, ctrl_for, figures_dir)
+    rows = evaluate(episodes, ctrl_for, {k: f"figures/{v}" for k, v in figures.items()})
+    if ids:
+        rows = [r for r in rows if r["id"] in ids]
+    must_hold = [r for r in rows if r["holds"] is False and r["plant"] == "paper" and r["id"] in MUST_HOLD]
+    model_file = Path(model_path) if model_path else model.DEFAULT_MODEL
+    return {
+        "schema": "wipmj.claims/1",
+        "suite": "claims",
+        "controller": CONTROLLER,
+        "model": str(model_file),
+        "elapsed_s": time.time() - start,
+        "criteria": {
+            "z_tol": Z_TOL,
+            "tail_s": TAIL_S,
+            "lyapunov_rel_tol": LYAPUNOV_REL_TOL,
+            "drift_per_min": DRIFT_PER_MIN,
+            "fractions": FRACTIONS,
+            "heading_grid": HEADING_GRID,
+            "tilt_grid": TILT_GRID,
+        },
+        "claims": rows,
+        "must_hold": [f"{c} on paper" for c in MUST_HOLD],
+        "passed": not must_hold,
+    }
+
+
+def table(report: dict) -> str:
+    """claim -> equation -> result on each plant."""
+    by = {}
+    for r in report["claims"]:
+        by.setdefault((r["id"], r["scenario"]), {}).setdefault(r["plant"], []).append(r["holds"])
+
+    def word(v):
+        vals = [x for x in v if x is not None]
+        if not vals:
+            return "n/a"
+        return "holds" if all(vals) else "FAILS"
+
+    head = f"{'claim':26s} {'equation':26s} {'scenario':14s} " + " ".join(f"{p:8s}" for p in PLANTS)
+    lines = [head, "-" * len(head)]
+    for (cid, sc), res in by.items():
+        lines.append(
+            f"{cid:26s} {CLAIMS[cid][0]:26s} {sc:14s} " + " ".join(f"{word(res.get(p, [])):8s}" for p in PLANTS)
+        )
+    return "\n".join(lines)
+
+
+def markdown(report: dict) -> str:
+    """report.md: the reproduction table, then one line per claim and plant with its measurement."""
+    out = [
+        "# wipmj validate — suite `claims`: the paper's claims about its own law",
+        "",
+        f"Controller `{report['controller']}` (the paper's law, docs/controller.md); model `{report['model']}`. "
+        "Criteria and their reasoning: docs/claims.md.",
+        "",
+        "```",
+        table(report),
+        "```",
+        "",
+        "| claim | equation | plant | scenario | result | measured | figure |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for r in report["claims"]:
+        result = {True: "holds", False: "**fails**", None: "n/a"}[r["holds"]]
+        fig = f"![]({r['figure']})" if r.get("figure") else "-"
+        out.append(
+            f"| {r['id']} | {r['equation']} | {r['plant']} | {r['scenario']} | {result} | {r['detail']} | {fig} |"
+        )
+    return "\n".join(out) + "\n"

@@ -1,0 +1,706 @@
+"""The ``wipmj`` command line.  Exit codes: 0 success, 1 a check failed, 2 usage or input error."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+from pathlib import Path
+
+from wipmj import progress
+from wipmj.assembly import episode_sinks
+from wipmj.output import write_json, write_text
+
+EXIT_OK, EXIT_CHECK_FAILED, EXIT_USAGE = 0, 1, 2
+
+
+class UsageError(Exception):
+    """Bad command-line input; printed as one line, exit code 2."""
+
+
+def _writable(path: str | None, what: str) -> Path | None:
+    """Fail before any work if an output path cannot be written (nothing is created or truncated)."""
+    if path is None:
+        return None
+    p = Path(path)
+    parent = p.parent if str(p.parent) else Path(".")
+    if p.is_dir():
+        raise UsageError(f"{what} {path!r} is a directory; expected a file path")
+    if not parent.is_dir():
+        raise UsageError(f"{what} {path!r}: directory {str(parent)!r} does not exist")
+    if not os.access(parent, os.W_OK) or (p.exists() and not os.access(p, os.W_OK)):
+        raise UsageError(f"{what} {path!r} is not writable")
+    return p
+
+
+def _check_positive(value: float | None, flag: str, expected: str) -> None:
+    """UsageError unless value is None or a finite number > 0."""
+    if value is not None and not (math.isfinite(value) and value > 0):
+        raise UsageError(f"{flag} {value}: expected {expected}")
+
+
+def cmd_model_check(args) -> int:
+    from wipmj import model, modelcheck
+
+    json_path = _writable(args.json, "--json")
+    if args.states < 1:
+        raise UsageError(f"--states {args.states}: expected an integer >= 1")
+    result = modelcheck.run(model.load_model(args.model), n_states=args.states, seed=args.seed)
+    print(modelcheck.format_table(result))
+    if json_path:
+        write_json(json_path, result)
+    return EXIT_OK
+
+
+def cmd_run(args) -> int:
+    from wipmj import assembly, catalog, metrics, plants, scenario
+
+    json_path = _writable(args.json, "--json")
+    plot_path = _writable(args.plot, "--plot")
+    if args.plant not in plants.PLANTS:
+        raise UsageError(f"unknown plant {args.plant!r}; available: {', '.join(plants.PLANTS)}")
+    if args.controller not in catalog.CONTROLLERS:
+        raise UsageError(f"unknown controller {args.controller!r}; available: {', '.join(catalog.CONTROLLERS)}")
+    sc = scenario.load(args.scenario)
+    _check_positive(args.duration, "--duration", "a number of seconds > 0")
+    if args.duration is not None:
+        sc = scenario.replace_duration(sc, args.duration)
+    mcap_path = _writable(args.mcap, "--mcap")
+    rrd_path = _writable(args.rrd, "--rrd")
+    if sum(bool(o) for o in (args.rrd, args.rerun, args.rerun_connect)) > 1:
+        raise UsageError("choose one Rerun output: --rrd FILE, --rerun or --rerun-connect URL")
+    _check_positive(args.log_rate, "--log-rate", "a rate in Hz > 0")
+    from wipmj.runner import run_episode
+
+    plant, ctrl = assembly.build(args.plant, args.model, args.controller, sc)
+    sinks = episode_sinks(
+        args.model, plant, ctrl, sc, mcap_path, args.log_rate, rrd_path, args.rerun, args.rerun_connect
+    )
+    ep = run_episode(
+        plant, ctrl, sc, progress=progress.steps(f"{sc.name} on {args.plant}"), sinks=sinks, engine=args.engine
+    )
+    summary = metrics.summarize(ep)
+    for sink in sinks:
+        sink.close(summary)
+    print(metrics.format_summary(summary))
+    if mcap_path:
+        print(f"log: {mcap_path}" + (" (interrupted: file finished properly)" if ep.status == "interrupted" else ""))
+    if rrd_path:
+        print(f"rerun recording: {rrd_path} (open with: rerun {rrd_path})")
+    if json_path:
+        write_json(json_path, summary)
+    if plot_path:
+        from wipmj.plots import plot_episodes
+
+        plot_episodes([ep], [f"{args.plant}"], plot_path, title=f"{sc.name}: {args.controller} on {args.plant}")
+        print(f"figure: {plot_path}")
+    return EXIT_OK if summary["converged"] else EXIT_CHECK_FAILED
+
+
+def cmd_replay(args) -> int:
+    from wipmj import geometry, mcaplog, model, rerun_view
+
+    rrd_path = _writable(args.rrd, "--rrd")
+    if sum(bool(o) for o in (args.rrd, args.rerun, args.rerun_connect)) > 1:
+        raise UsageError("choose one Rerun output: --rrd FILE, --rerun or --rerun-connect URL")
+    if not (rrd_path or args.rerun or args.rerun_connect):
+        raise UsageError("replay needs an output: --rrd OUT.rrd, --rerun or --rerun-connect URL")
+    log = mcaplog.read_log(args.file)
+    xml = log.attachments.get("model.xml")
+    if xml is None:
+        raise mcaplog.LogError(f"{args.file}: no model.xml attachment (the robot geometry is needed for the 3D view)")
+    try:
+        mj = model.load_model_from_string(xml.decode("utf-8"))
+    except (UnicodeDecodeError, model.ModelError) as exc:
+        raise mcaplog.LogError(f"{args.file}: the attached model.xml is damaged ({str(exc).splitlines()[0]})") from None
+    arrays = mcaplog.arrays_from_log(log)
+    rec = rerun_view.open_stream(
+        f"wipmj/{log.meta.get('scenario', 'replay')}",
+        rrd=str(rrd_path) if rrd_path else None,
+        spawn=args.rerun,
+        connect=args.rerun_connect,
+    )
+    offsets = geometry.wheel_offsets(mj)
+    rerun_view.log_static(rec, geometry.robot_shapes(mj))
+    rerun_view.log_series(rec, arrays, offsets)
+    rerun_view.log_path(rec, arrays["qpos"])
+    rec.flush()
+    print(
+        f"replayed {len(arrays['t'])} samples ({log.duration_s():.2f} s) of {log.meta.get('scenario')} on "
+        f"{log.meta.get('plant')} with {log.meta.get('controller')}" + (f" to {rrd_path}" if rrd_path else "")
+    )
+    if not log.complete:
+        print(recovery_line(log))
+    return EXIT_OK
+
+
+def recovery_line(log) -> str:
+    """One line saying how much of a truncated episode was recovered."""
+    expected = log.expected_duration_s()
+    got = log.duration_s()
+    if expected:
+        return (
+            f"truncated file: recovered {got:.2f} s of {expected:.2f} s ({100 * got / expected:.0f} % of the episode)"
+        )
+    return f"truncated file: recovered {got:.2f} s"
+
+
+def cmd_inspect(args) -> int:
+    from wipmj import mcaplog
+
+    log = mcaplog.read_log(args.file, topics={"/truth"})
+    m = log.meta
+    print(f"{args.file}: wipmj log, {'complete' if log.complete else 'TRUNCATED'}")
+    print(
+        f"  scenario {m.get('scenario')}, plant {m.get('plant')}, controller {m.get('controller')}, "
+        f"seed {m.get('seed')}"
+    )
+    print(
+        f"  wipmj {m.get('wipmj')}, mujoco {m.get('mujoco')}, git {m.get('git_commit') or 'unknown'}, "
+        f"dt {m.get('dt_s')} s, logged every {m.get('log_every')} step(s)"
+    )
+    print(f"  duration {log.duration_s():.3f} s; attachments: {', '.join(sorted(log.attachments)) or 'none'}")
+    print("  channels:")
+    for topic, count in sorted(log.counts.items()):
+        print(f"    {topic:12s} {count:8d} messages")
+    if log.summary:
+        s = log.summary
+        print(
+            f"  result: {s.get('status')}, converged {s.get('converged')}, t_converge {s.get('t_converge_s')} s, "
+            f"max |alpha| {s.get('max_abs_tilt_deg', float('nan')):.2f} deg, "
+            f"peak torque {s.get('peak_wheel_torque_nm', float('nan')):.2f} N m, "
+            f"saturation {100 * s.get('saturation_fraction', 0):.1f} %"
+        )
+    else:
+        print("  result: no summary record (" + recovery_line(log) + ")")
+    return EXIT_OK
+
+
+def cmd_claims(args) -> int:
+    """validate --suite claims: the paper's claims, each on every plant (docs/claims.md)."""
+    from wipmj import claims
+
+    for case in args.case or []:
+        if case not in claims.CLAIMS:
+            raise UsageError(f"unknown claim {case!r} in suite 'claims'; available: {', '.join(claims.CLAIMS)}")
+    if args.jobs < 1:
+        raise UsageError(f"--jobs {args.jobs}: expected an integer >= 1")
+    _check_positive(args.duration, "--duration", "a number of seconds > 0")
+    out, json_path = _report_dir(args, "--force to overwrite, or choose another --out")
+    long_s = 3 * args.duration if args.duration else None
+    report = claims.run(out, args.model, args.jobs, args.case, args.duration, long_s, engine=args.engine)
+    return _write_report(out, json_path, report, claims.markdown(report), claims.table(report), "")
+
+
+def _report_dir(args, remedy: str) -> tuple[Path, Path | None]:
+    """--out checked and created (and the model loaded) before any work; (out, --json path)."""
+    out = Path(args.out)
+    if (out / "report.json").exists() and not (args.force or getattr(args, "resume", False)):
+        raise UsageError(f"--out {str(out)!r} already holds a report; pass {remedy}")
+    if out.exists() and not out.is_dir():
+        raise UsageError(f"--out {str(out)!r} is not a directory")
+    json_path = _writable(args.json, "--json")
+    if args.model:
+        from wipmj import model
+
+        model.load_model(args.model)  # fail on a bad model before any work
+    out.mkdir(parents=True, exist_ok=True)
+    if not os.access(out, os.W_OK):
+        raise UsageError(f"--out {str(out)!r} is not writable")
+    return out, json_path
+
+
+def _write_report(out: Path, json_path, report: dict, markdown: str, table: str, extra: str) -> int:
+    """report.json, report.md (and --json), the table on stdout; the exit code of the verdict."""
+    write_json(out / "report.json", report)
+    write_text(out / "report.md", markdown)
+    if json_path:
+        write_json(json_path, report)
+    print(table)
+    print(f"report: {out / 'report.md'}, {out / 'report.json'}; figures in {out / 'figures'}{extra}")
+    return EXIT_OK if report["passed"] else EXIT_CHECK_FAILED
+
+
+def cmd_validate(args) -> int:
+    from wipmj import validate
+    from wipmj.plots import plot_episodes, plot_gaps
+
+    if args.suite == "claims":
+        return cmd_claims(args)
+    if args.suite not in validate.SUITES:
+        raise UsageError(f"unknown suite {args.suite!r}; available: {', '.join(validate.SUITES)}, claims")
+    known = validate.case_names(args.suite)
+    for case in args.case or []:
+        if case not in known:
+            raise UsageError(f"unknown case {case!r} in suite {args.suite!r}; available: {', '.join(known)}")
+    if args.jobs < 1:
+        raise UsageError(f"--jobs {args.jobs}: expected an integer >= 1")
+    _check_positive(args.log_rate, "--log-rate", "a rate in Hz > 0")
+    _check_positive(args.duration, "--duration", "a number of seconds > 0")
+    out, json_path = _report_dir(
+        args, "--force to overwrite, --resume to reuse its finished episodes, or choose another --out"
+    )
+    if args.force and not args.resume and (out / "episodes").is_dir():
+        for old in (out / "episodes").glob("*.npz"):
+            old.unlink()
+    try:
+        report = validate.run_suite(
+            args.suite,
+            out,
+            args.model,
+            args.jobs,
+            args.case,
+            args.log_rate,
+            args.duration,
+            resume=args.resume,
+            engine=args.engine,
+        )
+    except KeyboardInterrupt:
+        kept = len(list((out / "episodes").glob("*.npz")))
+        print(
+            f"wipmj validate: interrupted; {kept} finished episodes kept in {out / 'episodes'} "
+            "(rerun the same command with --resume to continue)",
+            file=sys.stderr,
+        )
+        return 130
+    episodes = report.pop("_episodes")
+    figures = out / "figures"
+    figures.mkdir(exist_ok=True)
+    for case in report["cases"]:
+        eps = [(p, episodes.get(f"{case['name']}/{p}")) for p in ("mujoco", "full", "paper")]
+        eps = [(p, e) for p, e in eps if e is not None]
+        if eps:
+            name = case["name"].replace("/", "__") + ".png"
+            plot_episodes(
+                [e for _, e in eps],
+                [p for p, _ in eps],
+                figures / name,
+                title=f"{case['name']}: MuJoCo vs analytic plants",
+            )
+            case["figure"] = f"figures/{name}"
+    plot_gaps(report, out / "gaps.png")
+    table = validate.table(report)
+    return _write_report(out, json_path, report, validate.markdown(report), table, f"; logs in {out / 'logs'}")
+
+
+def cmd_bench(args) -> int:
+    from wipmj import bench
+
+    if args.repeats < 1:
+        raise UsageError(f"--repeats {args.repeats}: expected an integer >= 1")
+    if not (math.isfinite(args.seconds) and args.seconds >= 0.1):
+        raise UsageError(f"--seconds {args.seconds}: expected a number of simulated seconds >= 0.1")
+    json_path = _writable(args.json, "--json")
+    result = bench.run(repeats=args.repeats, seconds=args.seconds)
+    print(json.dumps(result, indent=2))
+    if json_path:
+        write_json(json_path, result)
+    return EXIT_OK
+
+
+def cmd_sweep(args) -> int:
+    from wipmj import batch, catalog, scenario, sweep
+
+    sc = scenario.load(args.scenario)
+    if args.controller not in catalog.CONTROLLERS:
+        raise UsageError(f"unknown controller {args.controller!r}; available: {', '.join(catalog.CONTROLLERS)}")
+    if args.jobs < 1 or args.chunk < 1 or args.worst < 0:
+        raise UsageError("--jobs and --chunk must be integers >= 1, --worst >= 0")
+    specs = dict(sweep.parse_spec(v) for v in args.vary or [])
+    params = sweep.design(specs, args.n, args.seed)
+    out = Path(args.out)
+    if (out / "episodes.csv").exists() and not (args.force or args.resume):
+        raise UsageError(
+            f"--out {str(out)!r} already holds a sweep; pass --resume to continue it or --force to start again"
+        )
+    if args.model:
+        from wipmj import model
+
+        model.load_model(args.model)
+    # Refuse what the batched runner cannot do before any work.
+    batch.check_supported(sc, args.controller)
+    out.mkdir(parents=True, exist_ok=True)
+    if args.resume and (out / "design.json").exists():
+        previous = json.loads((out / "design.json").read_text())
+        if previous["params"] != params or previous["scenario"] != sc.name or previous["controller"] != args.controller:
+            raise UsageError(
+                "--resume: this command's design differs from the one in --out (same scenario, "
+                "controller, --vary, --n and --seed are needed)"
+            )
+    sweep.write_summary(
+        out / "design.json",
+        {
+            "scenario": sc.name,
+            "controller": args.controller,
+            "vary": args.vary or [],
+            "n": args.n,
+            "seed": args.seed,
+            "model": args.model,
+            "params": params,
+        },
+    )
+    result = sweep.run_sweep(
+        sc.name,
+        sc.source_text,
+        args.controller,
+        params,
+        out,
+        args.model,
+        args.executor,
+        args.jobs,
+        args.chunk,
+        args.resume,
+    )
+    varied = [k for k, s in specs.items() if s[0] != "fixed"]
+    sweep.robustness_map(out / "episodes.csv", varied, out / "robustness.png")
+    worst_dir = out / "worst"
+    worst_dir.mkdir(exist_ok=True)
+    traces = []
+    for row in sweep.worst(out / "episodes.csv", args.worst):
+        traces.append(
+            str(
+                _trace_episode(
+                    sc,
+                    args.controller,
+                    args.model,
+                    params[int(row["index"])],
+                    worst_dir / f"episode_{int(row['index']):05d}.mcap",
+                )
+            )
+        )
+    result.update(
+        {
+            "scenario": sc.name,
+            "controller": args.controller,
+            "vary": args.vary or [],
+            "seed": args.seed,
+            "worst_traces": traces,
+        }
+    )
+    sweep.write_summary(out / "summary.json", result)
+    lo, hi = result["success_rate_ci95"]
+    print(
+        f"{result['n_episodes']} episodes of {sc.name} with {args.controller}: success (converged by 5 s) "
+        f"{100 * result['success_rate']:.1f} % [95 % CI {100 * lo:.1f}-{100 * hi:.1f} %], "
+        f"statuses {result['status_counts']}, {result['elapsed_s']:.0f} s"
+    )
+    print(
+        f"results: {out / 'episodes.csv'}, {out / 'summary.json'}, {out / 'robustness.png'}; "
+        f"worst traces in {worst_dir}"
+    )
+    return EXIT_OK
+
+
+def _trace_episode(sc, controller, model_path, params, path):
+    """Re-run one sweep episode alone, recorded to MCAP (the batched run keeps no traces)."""
+    from wipmj import batch, model, plants
+    from wipmj.runner import run_episode
+
+    v = batch.Variant(**params)
+    plant = plants.MujocoPlant(batch.variant_model(model.load_model(model_path), v, sc.friction))
+    ctrl = batch.make_variant_controller(controller, plant.params, sc, v)
+    vsc = batch.variant_scenario(sc, v)
+    sinks = episode_sinks(model_path, plant, ctrl, vsc, mcap_path=path, log_rate=100.0)
+    ep = run_episode(plant, ctrl, vsc, sinks=sinks)
+    from wipmj import metrics
+
+    for s in sinks:
+        s.close(metrics.summarize(ep))
+    return path
+
+
+def _engine_option(parser) -> None:
+    parser.add_argument(
+        "--engine",
+        default="auto",
+        choices=("auto", "compiled", "python"),
+        help="compiled: the episode loop in numba (built-in controllers, ~5x faster); python: the readable "
+        "reference loop; auto (default): compiled when the controller has a compiled form",
+    )
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser with every subcommand."""
+    parser = argparse.ArgumentParser(
+        prog="wipmj",
+        description="MuJoCo physics-validated testbench for wheeled inverted pendulum control.",
+        epilog="Exit codes: 0 success, 1 a check failed, 2 usage or input error.\n"
+        "example: wipmj validate --suite paper",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    parser.add_argument("--version", action="version", version=version_string())
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    _add_model_check(sub)
+    _add_run(sub)
+    _add_validate(sub)
+    _add_sweep(sub)
+    _add_bench(sub)
+    _add_replay(sub)
+    _add_inspect(sub)
+    _add_list(sub)
+    for command in sub.choices.values():
+        command.add_argument("--quiet", "-q", action="store_true", help="no progress display")
+    return parser
+
+
+def version_string() -> str:
+    """wipmj, MuJoCo and numba versions (numba from its metadata: no import)."""
+    import importlib.metadata
+
+    import mujoco
+
+    import wipmj
+
+    return f"wipmj {wipmj.__version__} (mujoco {mujoco.__version__}, numba {importlib.metadata.version('numba')})"
+
+
+LISTS = ("scenarios", "controllers", "plants")
+
+
+def cmd_list(args) -> int:
+    """One line per built-in scenario, controller or plant, with its description."""
+    from wipmj import catalog, plants, scenario
+
+    if args.what not in LISTS:
+        raise UsageError(f"unknown list {args.what!r}; available: {', '.join(LISTS)}")
+    if args.what == "scenarios":
+        rows = {name: scenario.load(name).description for name in scenario.builtin_names()}
+    elif args.what == "controllers":
+        rows = catalog.DESCRIPTIONS
+    else:
+        rows = plants.DESCRIPTIONS
+    width = max(len(k) for k in rows)
+    for name, description in rows.items():
+        print(f"{name:{width}s}  {description}")
+    return EXIT_OK
+
+
+def _add_list(sub) -> None:
+    ls = sub.add_parser(
+        "list",
+        help="list the built-in scenarios, controllers or plants",
+        description="One line per built-in scenario, controller or plant, with what it is.",
+        epilog="example: wipmj list controllers",
+    )
+    ls.add_argument("what", metavar="scenarios|controllers|plants")
+    ls.set_defaults(func=cmd_list)
+
+
+def _add_model_check(sub) -> None:
+    mc = sub.add_parser(
+        "model-check",
+        help="compare the analytic model with MuJoCo (mass matrix, accelerations)",
+        description="Agreement of the analytic reduced model with MuJoCo contact physics at random states "
+        "(docs/model.md explains every figure).",
+        epilog="example: wipmj model-check --states 500 --json model-check.json",
+    )
+    mc.add_argument("--model", metavar="PATH", help="MJCF file (default: models/wip.xml)")
+    mc.add_argument("--json", metavar="FILE", help="also write the figures as JSON")
+    mc.add_argument("--states", type=int, default=200, help="number of random states (default 200)")
+    mc.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    mc.set_defaults(func=cmd_model_check)
+
+
+def _add_run(sub) -> None:
+    from wipmj import catalog, plants, scenario
+
+    run = sub.add_parser(
+        "run",
+        help="run one closed-loop episode and print its summary",
+        description="Run SCENARIO with one controller on one plant and print converged/not, time to "
+        "converge, tilt and heading errors, wheel torques, saturation and final estimates.",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog="scenarios: " + ", ".join(scenario.builtin_names()) + " (or a path to a .toml file)\n"
+        "controllers:\n" + "\n".join(f"  {k:24s} {v}" for k, v in catalog.DESCRIPTIONS.items()) + "\n"
+        "example: wipmj run paper --plant full --controller backstepping-weighted --plot fig.png",
+    )
+    run.add_argument("scenario", metavar="SCENARIO", help="built-in scenario name or path to a TOML file")
+    run.add_argument(
+        "--plant",
+        default="mujoco",
+        metavar="NAME",
+        help=f"plant: {', '.join(plants.PLANTS)} (default mujoco: contact physics)",
+    )
+    run.add_argument(
+        "--controller",
+        default="backstepping",
+        metavar="NAME",
+        help="controller (default backstepping, the paper's law as printed); list below",
+    )
+    run.add_argument("--model", metavar="PATH", help="MJCF file (default: models/wip.xml)")
+    run.add_argument("--duration", type=float, metavar="S", help="override the scenario duration [s]")
+    run.add_argument("--json", metavar="FILE", help="write the summary as JSON")
+    run.add_argument("--plot", metavar="FILE.png", help="write the paper-style Figs. 2-3 as a PNG")
+    run.add_argument("--mcap", metavar="FILE", help="record the episode to an MCAP file (see docs/logging.md)")
+    run.add_argument("--log-rate", type=float, metavar="HZ", help="MCAP sample rate (default: every physics step)")
+    run.add_argument("--rrd", metavar="FILE", help="save a Rerun recording (open with: rerun FILE)")
+    run.add_argument("--rerun", action="store_true", help="spawn a Rerun viewer and stream the episode live")
+    run.add_argument("--rerun-connect", metavar="URL", help="stream to a running Rerun viewer at URL")
+    _engine_option(run)
+    run.set_defaults(func=cmd_run)
+
+
+def _add_validate(sub) -> None:
+    va = sub.add_parser(
+        "validate",
+        help="run a validation suite: analytic model against contact physics",
+        description="Run each case (scenario x controller) on MuJoCo and on the full and paper analytic plants, "
+        "check the closed-loop claims and the model-vs-physics gap against docs/validation.md, and write "
+        "report.json, report.md, figures and the MCAP log of every episode to --out.",
+        epilog="Exit codes: 0 all checks passed, 1 a check failed, 2 usage or input error.\n"
+        "example: wipmj validate --suite claims --out claims-out --json claims.json",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    va.add_argument(
+        "--suite",
+        default="default",
+        metavar="NAME",
+        help="suite: default, ci, paper, or claims (the paper's claims about its own law, docs/claims.md) "
+        "(default: default)",
+    )
+    va.add_argument(
+        "--case",
+        action="append",
+        metavar="SCENARIO/CONTROLLER",
+        help="run only this case (repeatable); with --suite claims, a claim id such as theorem1-lyapunov",
+    )
+    va.add_argument("--model", metavar="PATH", help="MJCF file (default: models/wip.xml)")
+    va.add_argument("--out", default="validate-out", metavar="DIR", help="report directory (default: validate-out)")
+    va.add_argument("--force", action="store_true", help="overwrite an earlier report in --out")
+    va.add_argument(
+        "--resume",
+        action="store_true",
+        help="reuse the finished episodes saved in --out (after an interruption) and run the rest",
+    )
+    va.add_argument("--json", metavar="FILE", help="also write report.json here")
+    va.add_argument(
+        "--jobs",
+        type=int,
+        default=os.cpu_count() or 1,
+        metavar="N",
+        help="episodes run in parallel (default: number of CPUs)",
+    )
+    va.add_argument("--log-rate", type=float, default=100.0, metavar="HZ", help="MCAP sample rate (default 100 Hz)")
+    va.add_argument(
+        "--duration",
+        type=float,
+        metavar="S",
+        help="override every scenario's duration [s] (claims: the long runs take 3 x S, else 60 s)",
+    )
+    _engine_option(va)
+    va.set_defaults(func=cmd_validate)
+
+
+def _add_sweep(sub) -> None:
+    sw = sub.add_parser(
+        "sweep",
+        help="Monte-Carlo or grid sweep of batched MuJoCo episodes",
+        description="Run many episodes of SCENARIO with parameters drawn from --vary specs, in batches on a local "
+        "process pool or a Dask cluster; write episodes.csv, summary.json (success rate with a 95 %% interval), "
+        "robustness.png and MCAP traces of the worst episodes.",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog="variables (KEY in --vary KEY=SPEC):\n"
+        + "\n".join(f"  {k:20s} {v}" for k, v in __import__("wipmj.batch", fromlist=["VARIABLES"]).VARIABLES.items())
+        + "\nSPEC: uniform:LO,HI | grid:LO,HI,K | choice:A,B,... | a number\n"
+        "example: wipmj sweep paper --n 1000 --vary rider_mass_factor=uniform:0.5,1.5 --vary alpha0_deg=uniform:0,30",
+    )
+    sw.add_argument("scenario", metavar="SCENARIO", help="built-in scenario name or TOML path")
+    sw.add_argument("--n", type=int, help="number of random episodes (uniform/choice specs)")
+    sw.add_argument("--vary", action="append", metavar="KEY=SPEC", help="a swept variable (repeatable)")
+    sw.add_argument(
+        "--controller",
+        default="backstepping",
+        metavar="NAME",
+        help="any controller of wipmj run --help (default backstepping, the paper's law)",
+    )
+    sw.add_argument("--model", metavar="PATH", help="MJCF file (default: models/wip.xml)")
+    sw.add_argument("--jobs", type=int, default=os.cpu_count() or 1, metavar="J", help="local worker processes")
+    sw.add_argument("--executor", default="local", metavar="local|dask://HOST:PORT", help="where chunks run")
+    sw.add_argument("--chunk", type=int, default=64, metavar="K", help="episodes per batched task (default 64)")
+    sw.add_argument("--seed", type=int, default=0, help="random seed of the design (default 0)")
+    sw.add_argument("--out", default="sweep-out", metavar="DIR", help="output directory (default sweep-out)")
+    sw.add_argument("--worst", type=int, default=3, metavar="K", help="MCAP traces of the K worst episodes")
+    sw.add_argument("--resume", action="store_true", help="continue an interrupted sweep in --out")
+    sw.add_argument("--force", action="store_true", help="start again over an earlier sweep in --out")
+    sw.set_defaults(func=cmd_sweep)
+
+
+def _add_bench(sub) -> None:
+    be = sub.add_parser(
+        "bench",
+        help="throughput of the closed loop against raw MuJoCo stepping (JSON)",
+        description="Raw mj_step, closed loop, logged, analytic and batched throughput, measured "
+        "side by side in one run (scripts/bench.py is the same).",
+        epilog="example: wipmj bench --repeats 5 --json bench.json",
+    )
+    be.add_argument("--repeats", type=int, default=3, help="interleaved repetitions; medians are reported")
+    be.add_argument("--seconds", type=float, default=20.0, help="simulated seconds per single episode (paper: 20)")
+    be.add_argument("--json", metavar="FILE", help="also write the JSON here")
+    be.set_defaults(func=cmd_bench)
+
+
+def _add_replay(sub) -> None:
+    rp = sub.add_parser(
+        "replay",
+        help="rebuild the Rerun recording of an MCAP log",
+        description="Rebuild the Rerun view (3D robot from the attached MJCF, paper-style plots) "
+        "from an MCAP log alone. A truncated log replays what it holds.",
+        epilog="example: wipmj replay run.mcap --rrd run.rrd",
+    )
+    rp.add_argument("file", metavar="FILE.mcap")
+    rp.add_argument("--rrd", metavar="OUT.rrd", help="save the recording to a file")
+    rp.add_argument("--rerun", action="store_true", help="spawn a viewer")
+    rp.add_argument("--rerun-connect", metavar="URL", help="stream to a running viewer")
+    rp.set_defaults(func=cmd_replay)
+
+
+def _add_inspect(sub) -> None:
+    ins = sub.add_parser(
+        "inspect",
+        help="summarise an MCAP log",
+        description="Channels, message counts, duration, scenario, plant, controller and the run's headline metrics.",
+        epilog="example: wipmj inspect validate-out/logs/paper__backstepping__mujoco.mcap",
+    )
+    ins.add_argument("file", metavar="FILE.mcap")
+    ins.set_defaults(func=cmd_inspect)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the console script."""
+    from wipmj.batch import BatchError
+    from wipmj.claims import ClaimsError
+    from wipmj.engine import EngineError
+    from wipmj.mcaplog import LogError
+    from wipmj.model import ModelError
+    from wipmj.rerun_view import RerunError
+    from wipmj.scenario import ScenarioError
+    from wipmj.sweep import SweepError
+
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    progress.QUIET = args.quiet
+    try:
+        return args.func(args)
+    except (
+        UsageError,
+        ModelError,
+        ScenarioError,
+        LogError,
+        BatchError,
+        SweepError,
+        RerunError,
+        ClaimsError,
+        EngineError,
+    ) as exc:
+        print(f"wipmj {args.command}: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    except KeyboardInterrupt:
+        print(f"wipmj {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

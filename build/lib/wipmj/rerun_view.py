@@ -1,0 +1,178 @@
+"""The Rerun view of an episode: the robot in 3D from the MJCF geometry, and time series laid
+out like the paper's Figs. 2-3, through a blueprint.  Fed by arrays, so a live run and a
+replay from MCAP produce the same recording.  Everything is logged with send_columns."""
+
+from __future__ import annotations
+
+import os
+import sys
+
+import numpy as np
+import rerun as rr
+import rerun.blueprint as rrb
+
+from wipmj.geometry import quat_about_y
+
+TIMELINE = "sim_time"
+
+# panel entity -> title; the series under each are logged by log_series
+PANELS = {
+    "plots/tilt": "tilt alpha [deg]",
+    "plots/tilt_rate": "tilt rate [deg/s]",
+    "plots/velocity": "forward velocity v [m/s]",
+    "plots/displacement": "displacement s [m]",
+    "plots/wheel_torque": "wheel torques [N m]",
+    "plots/estimates": "parameter estimates",
+    "plots/heading": "heading theta [rad]",
+    "plots/heading_error": "heading error [rad]",
+}
+
+
+def blueprint() -> rrb.Blueprint:
+    """3D view on the left, the paper-style plots on the right."""
+    plots = [rrb.TimeSeriesView(origin=path, name=title) for path, title in PANELS.items()]
+    return rrb.Blueprint(
+        rrb.Horizontal(
+            rrb.Spatial3DView(origin="world", name="robot"), rrb.Grid(*plots, grid_columns=2), column_shares=[2, 3]
+        ),
+        collapse_panels=True,
+    )
+
+
+def _xyzw(wxyz) -> list[float]:
+    w, x, y, z = wxyz
+    return [x, y, z, w]
+
+
+def log_static(rec: rr.RecordingStream, shapes) -> None:
+    """Ground, robot shapes (in their body frames) and a heading arrow."""
+    rec.log(
+        "world/ground",
+        rr.Boxes3D(half_sizes=[[5, 5, 0.0005]], centers=[[0, 0, -0.0005]], colors=[[200, 200, 200, 255]]),
+        static=True,
+    )
+    for i, s in enumerate(shapes):
+        path = "world/robot" if s.body == "pendulum" else f"world/robot/{s.body}"
+        color = [int(255 * c) for c in s.rgba]
+        if s.kind == "box":
+            shape = rr.Boxes3D(half_sizes=[s.size], centers=[s.pos], quaternions=[_xyzw(s.quat_wxyz)], colors=[color])
+        elif s.kind == "cylinder":
+            shape = rr.Cylinders3D(
+                lengths=[2 * s.size[1]],
+                radii=[s.size[0]],
+                centers=[s.pos],
+                quaternions=[_xyzw(s.quat_wxyz)],
+                colors=[color],
+            )
+        else:
+            shape = rr.Ellipsoids3D(half_sizes=[[s.size[0]] * 3], centers=[s.pos], colors=[color])
+        rec.log(f"{path}/shape_{i}", shape, static=True)
+    rec.log(
+        "world/robot/heading",
+        rr.Arrows3D(origins=[[0, 0, 0]], vectors=[[0.6, 0, 0]], colors=[[220, 60, 60]]),
+        static=True,
+    )
+
+
+def log_series(rec: rr.RecordingStream, a: dict, wheel_offsets) -> None:
+    """Time series and robot transforms for the samples in the arrays ``a`` (see mcaplog.arrays_from_log)."""
+    if len(a["t"]) == 0:
+        return
+    times = [rr.TimeColumn(TIMELINE, duration=a["t"])]
+
+    def scalars(path, values):
+        rec.send_columns(path, indexes=times, columns=rr.Scalars.columns(scalars=np.asarray(values, dtype=float)))
+
+    truth, est, ref = a["truth"], a["estimate"], a["reference"]
+    scalars("plots/tilt/truth", np.degrees(truth[:, 2]))
+    scalars("plots/tilt/estimate", np.degrees(est[:, 2]))
+    scalars("plots/tilt/reference", np.degrees(ref[:, 3]))
+    scalars("plots/tilt_rate/truth", np.degrees(truth[:, 5]))
+    scalars("plots/tilt_rate/estimate", np.degrees(est[:, 5]))
+    scalars("plots/velocity/truth", truth[:, 4])
+    scalars("plots/velocity/estimate", est[:, 4])
+    scalars("plots/displacement/truth", truth[:, 1])
+    scalars("plots/displacement/estimate", est[:, 1])
+    scalars("plots/wheel_torque/left", a["tau_wheels"][:, 0])
+    scalars("plots/wheel_torque/right", a["tau_wheels"][:, 1])
+    for i, name in enumerate(a["estimate_names"]):
+        scalars(f"plots/estimates/{name}", a["estimates"][:, i])
+    scalars("plots/heading/truth", truth[:, 0])
+    scalars("plots/heading/reference", ref[:, 0])
+    scalars("plots/heading/estimate", est[:, 0])
+    scalars("plots/heading_error/error", truth[:, 0] - ref[:, 0])
+
+    q = a["qpos"]
+    rec.send_columns(
+        "world/robot",
+        indexes=times,
+        columns=rr.Transform3D.columns(translation=q[:, 0:3], quaternion=q[:, [4, 5, 6, 3]]),
+    )
+    for j, (wheel, offset) in enumerate(wheel_offsets.items()):
+        quat = quat_about_y(q[:, 7 + j])[:, [1, 2, 3, 0]]
+        rec.send_columns(
+            f"world/robot/{wheel}",
+            indexes=times,
+            columns=rr.Transform3D.columns(translation=np.tile(offset, (len(q), 1)), quaternion=quat),
+        )
+
+
+def log_path(rec: rr.RecordingStream, qpos: np.ndarray) -> None:
+    """The axle's path on the floor so far (static: each call replaces the last)."""
+    if len(qpos) > 1:
+        step = max(1, len(qpos) // 2000)
+        rec.log("world/path", rr.LineStrips3D([qpos[::step, 0:3] * [1, 1, 0]], colors=[[30, 120, 30]]), static=True)
+
+
+def open_stream(app_id: str, rrd: str | None = None, spawn: bool = False, connect: str | None = None):
+    """A recording that saves to rrd, spawns a viewer, or connects to one (URL)."""
+    rec = rr.RecordingStream(app_id.replace("/", "_"))
+    try:
+        if rrd:
+            rec.save(rrd, default_blueprint=blueprint())
+        elif connect:
+            rec.connect_grpc(connect, default_blueprint=blueprint())
+        elif spawn:
+            # The viewer ships in this environment's bin/ (rerun-sdk), which need not be on PATH.
+            os.environ["PATH"] = os.path.dirname(sys.executable) + os.pathsep + os.environ.get("PATH", "")
+            rec.spawn(default_blueprint=blueprint())
+    except (RuntimeError, OSError, ValueError) as exc:
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise RerunError(f"cannot open the Rerun output: {first} (--rrd FILE saves without a viewer)") from None
+    return rec
+
+
+class RerunError(ValueError):
+    """The Rerun viewer or output could not be opened."""
+
+
+class RerunSink:
+    """Runner sink streaming blocks of an episode to Rerun as they are simulated."""
+
+    def __init__(self, rec: rr.RecordingStream, shapes, wheel_offsets, estimate_names, dt: float):
+        self.rec, self.wheel_offsets, self.dt = rec, wheel_offsets, dt
+        self.names = list(estimate_names)
+        log_static(rec, shapes)
+        self._path = []
+        self._blocks = 0
+
+    def block(self, rec_arrays: dict, start: int, stop: int) -> None:
+        """Send rows [start, stop)."""
+        a = {k: v[start:stop] for k, v in rec_arrays.items()}
+        a["t"] = np.arange(start, stop) * self.dt
+        a["estimate_names"] = self.names
+        log_series(self.rec, a, self.wheel_offsets)
+        self._path.append(a["qpos"])
+        self._blocks += 1
+        if self._blocks % 8 == 0:  # the path is re-sent whole: every 8 blocks (2 s), and at the end
+            log_path(self.rec, np.concatenate(self._path))
+
+    def close(self, summary=None) -> None:
+        """Send the complete path and flush the recording."""
+        if self._path:
+            log_path(self.rec, np.concatenate(self._path))
+        try:
+            self.rec.flush(timeout_sec=10.0)
+        except RuntimeError as exc:  # the viewer went away (or never came up): the episode's other outputs stand
+            first = str(exc).strip().splitlines()[0]
+            print(f"wipmj: warning: Rerun viewer unreachable, live view incomplete ({first})", file=sys.stderr)

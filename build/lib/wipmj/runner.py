@@ -1,0 +1,341 @@
+"""Episode runner: plant -> sensors -> estimator -> controller -> mixer -> plant.
+
+Everything is recorded into preallocated arrays at the physics rate; nothing is
+encoded or logged inside the loop.  The controller runs at control_rate_hz
+(default: the physics rate) with a zero-order hold in between.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import signal
+import sys
+import threading
+
+import numpy as np
+
+from wipmj.estimator import Estimator
+from wipmj.faults import Faults
+from wipmj.mixer import Mixer
+from wipmj.plants import MujocoPlant, Plant
+from wipmj.scenario import Scenario, reference_trajectory
+from wipmj.sensors import SIZE as SENSOR_SIZE
+from wipmj.sensors import SensorModel
+
+
+@dataclasses.dataclass
+class Episode:
+    """Time series of one episode (n samples, one per physics step, at the start of the step)."""
+
+    t: np.ndarray  # [s]
+    truth: np.ndarray  # (n, 6) zeta, zeta_dot
+    estimate: np.ndarray  # (n, 6)
+    reference: np.ndarray  # (n, 6) theta_d, theta_dot_d, theta_ddot_d, alpha_d, alpha_dot_d, alpha_ddot_d
+    tau_generalized: np.ndarray  # (n, 2) tau1 [N m], tau2 [N] as commanded
+    tau_wheels: np.ndarray  # (n, 2) tau_l, tau_r applied to the plant (after saturation and motor faults) [N m]
+    saturated: np.ndarray  # (n, 2) bool
+    estimates: np.ndarray  # (n, k) adaptation state
+    lyapunov: np.ndarray  # (n,)
+    sensors: np.ndarray  # (n, 14) sensor vector as the estimator saw it
+    normal_forces: np.ndarray  # (n, 2) [N], NaN on analytic plants
+    qpos: np.ndarray  # (n, 9) free joint (x, y, z, quat wxyz) and wheel angles (MuJoCo layout)
+    qvel: np.ndarray  # (n, 8) free joint (world linear, body angular) and wheel rates
+    estimate_names: tuple[str, ...]
+    status: str  # "ok", "fell", "diverged" or "interrupted" (Ctrl-C)
+    t_end_s: float  # when the episode stopped (duration, or the fall/divergence time)
+    plant: str
+    controller: str
+    scenario: str
+
+    @property
+    def n(self) -> int:
+        return len(self.t)
+
+
+class _catch_sigint:
+    """While an episode runs in the main thread, Ctrl-C sets a flag instead of raising mid-step."""
+
+    def __init__(self):
+        self.hit = False
+        self._previous = None
+        if threading.current_thread() is threading.main_thread():
+            self._previous = signal.signal(signal.SIGINT, self._handler)
+
+    def _handler(self, signum, frame):
+        self.hit = True
+
+    def __bool__(self) -> bool:
+        return self.hit
+
+    def restore(self) -> None:
+        if self._previous is not None:
+            signal.signal(signal.SIGINT, self._previous)
+
+
+BLOCK_S = 0.25  # sinks receive the recorded arrays in blocks of this much simulated time
+
+
+ENGINES = ("auto", "compiled", "python")
+_NO_EXTRAS = np.zeros((1, SENSOR_SIZE + 19))  # what the compiled loop gets when nothing records the extras
+
+
+def run_episode(plant: Plant, controller, scenario: Scenario, progress=None, sinks=(), engine: str = "auto") -> Episode:
+    """Run one closed-loop episode; a fall or non-finite state ends it early with that status.
+
+    Each sink's ``block(rec, start, stop)`` gets the recorded arrays every BLOCK_S of
+    simulated time (encoding happens there, off the per-step path) and once more at the end.
+    Ctrl-C ends the episode as "interrupted" after the last complete step (compiled engine:
+    after the last complete block).
+
+    engine: "python" runs the loop below, the readable reference; "compiled" runs the same
+    steps in wipmj.engine (built-in controllers only); "auto" picks compiled when it can.
+    """
+    engine = _choose_engine(controller, engine)
+    p = plant.params
+    dt = plant.dt
+    n = int(round(scenario.duration_s / dt))
+    rate = scenario.run["control_rate_hz"]
+    decimation = max(1, int(round(1.0 / (rate * dt)))) if rate else 1
+    faults = Faults(scenario.faults, dt)
+    sensor_model = SensorModel(scenario.sensors)
+    plant.reset(scenario.zeta0, scenario.zeta_dot0)
+    if scenario.friction is not None:
+        plant.set_friction(scenario.friction)
+    x = controller.initial_state()
+    # Sensors, contact forces and MuJoCo coordinates are only for logs: recorded on the steps a sink logs.
+    record_every = math.gcd(*(getattr(s, "log_every", 1) for s in sinks)) if sinks else 0
+    buf, extra_buf, rec = _record_buffers(n, len(x), record_every)
+    block = max(1, int(round(BLOCK_S / dt)))
+    run = _run_compiled if engine == "compiled" else _run_python
+    interrupted = _catch_sigint()
+    try:
+        status, stop, flushed, x = run(
+            plant, controller, scenario, p, n, decimation, record_every, sensor_model, faults,
+            buf, extra_buf, rec, sinks, block, progress, interrupted,
+        )  # fmt: skip
+    finally:
+        interrupted.restore()
+    return _finish(plant, controller, scenario, rec, sinks, status, stop, flushed, x, dt)
+
+
+def _choose_engine(controller, engine: str) -> str:
+    """ "compiled" or "python" for this controller (EngineError if compiled is asked of one it cannot run)."""
+    if engine not in ENGINES:
+        raise ValueError(f"unknown engine {engine!r}; choose from {', '.join(ENGINES)}")
+    if engine == "python":
+        return engine
+    from wipmj import engine as compiled_engine
+
+    if compiled_engine.supports(controller):
+        return "compiled"
+    if engine == "compiled":
+        raise compiled_engine.EngineError(f"controller {controller.name!r} cannot run compiled; use --engine python")
+    _note_python_engine(controller.name)
+    return "python"
+
+
+_noted: set[str] = set()
+
+
+def _note_python_engine(name: str) -> None:
+    """One line on stderr, once per controller and process, when auto falls back to the Python loop."""
+    if name not in _noted:
+        _noted.add(name)
+        sys.stderr.write(f"wipmj: controller {name!r} has no compiled form; it runs on the Python engine\n")
+
+
+def _record_buffers(n: int, k_state: int, record_every: int):
+    """(buf, extra_buf, rec): one flat row per step (a single numpy write) and named column views.
+
+    Without a sink that records the extras they are all NaN: one read-only row broadcast over the episode.
+    """
+    layout = [
+        ("truth", 6),
+        ("estimate", 6),
+        ("reference", 6),
+        ("tau_generalized", 2),
+        ("tau_wheels", 2),
+        ("saturated", 2),
+        ("lyapunov", 1),
+        ("estimates", k_state),
+    ]
+    extras = [("sensors", SENSOR_SIZE), ("normal_forces", 2), ("qpos", 9), ("qvel", 8)]
+    buf = np.full((n, sum(w for _, w in layout)), np.nan)
+    width = sum(w for _, w in extras)
+    extra_buf = np.full((n, width), np.nan) if record_every else np.broadcast_to(np.full(width, np.nan), (n, width))
+    rec, col = {}, 0
+    for name, w in layout:
+        rec[name] = buf[:, col] if name == "lyapunov" else buf[:, col : col + w]
+        col += w
+    col = 0
+    for name, w in extras:
+        rec[name] = extra_buf[:, col : col + w]
+        col += w
+    return buf, extra_buf, rec
+
+
+def _run_python(
+    plant, controller, scenario, p, n, base_decimation, record_every, sensor_model, faults, buf, extra_buf, rec,
+    sinks, block, progress, interrupted,
+):  # fmt: skip
+    """The reference loop, one physics step at a time; (status, stop, flushed, x)."""
+    dt = plant.dt
+    decimation = base_decimation
+    fall_limit = math.radians(scenario.run["fall_limit_deg"])
+    reference = reference_trajectory(scenario)
+    mixer = Mixer(p.R, p.D, p.tau_max)
+    estimator = Estimator(p.R, float(scenario.zeta0[0]))
+    x = controller.initial_state()
+    k_state = len(x)
+    n_adaptive = controller.n_adaptive  # leading states that freeze under saturation (controllers.base)
+    flushed = 0
+    payload = scenario.payload
+    k_payload = int(round(payload["t_s"] / dt)) if payload else -1
+    push = scenario.push
+    k_on = int(round(push["t_s"] / dt)) if push else -1
+    k_off = k_on + max(1, int(round(push["duration_s"] / dt))) if push else -1
+    status, stop = "ok", n
+    tau_cmd = (0.0, 0.0)
+    wheels = (0.0, 0.0, False, False)
+    lyap = 0.0
+    xs = x.tolist()
+    step_dt = decimation * dt
+    for k in range(n):
+        if interrupted:
+            status, stop = "interrupted", k
+            break
+        t = k * dt
+        if k == k_payload:
+            plant.scale_body_mass(payload["mass_factor"])
+        if k == k_on:
+            plant.push(push["force_n"])
+        elif k == k_off:
+            plant.push(0.0)
+        if faults.kick:
+            faults.forces(k, plant)
+        zeta, zeta_dot = plant.truth()
+        if not math.isfinite(sum(zeta) + sum(zeta_dot)) or plant.unstable():
+            status, stop = "diverged", k
+            break
+        if abs(zeta[2]) > fall_limit:
+            status, stop = "fell", k
+            break
+        y = sensor_model.corrupt(plant.sensor_vector())
+        if faults.active:
+            y = faults.sensors(t, y)
+            if faults.rate:
+                decimation = faults.decimation(t, base_decimation)
+                step_dt = decimation * dt
+        zeta_hat, zeta_dot_hat = estimator.update(y)
+        ref = reference(t)
+        if k % decimation == 0:
+            out = controller.output(t, zeta_hat, zeta_dot_hat, ref, x)
+            tau_cmd, lyap = out.tau, out.lyapunov
+            if not math.isfinite(tau_cmd[0] + tau_cmd[1]):  # a diverging controller
+                status, stop = "diverged", k
+                break
+            wheels = mixer.saturate(*mixer.to_wheels(tau_cmd[0], tau_cmd[1]))
+            if k_state:
+                x_dot = out.x_dot
+                if controller.freeze_on_saturation and (wheels[2] or wheels[3]):
+                    x_dot = x_dot.copy()  # adaptation stops; other state (a command filter) goes on
+                    x_dot[:n_adaptive] = 0.0
+                x = controller.project(x + step_dt * x_dot)
+                xs = x.tolist()
+            if faults.active:
+                wheels = (*faults.delayed(wheels[0], wheels[1]), wheels[2], wheels[3])
+        applied = faults.motor_output(t, wheels[0], wheels[1]) if faults.motor else wheels[:2]
+        th, al = ref.theta, ref.alpha
+        buf[k] = (
+            *zeta,
+            *zeta_dot,
+            *zeta_hat,
+            *zeta_dot_hat,
+            th[0],
+            th[1],
+            th[2],
+            al[0],
+            al[1],
+            al[2],
+            tau_cmd[0],
+            tau_cmd[1],
+            applied[0],
+            applied[1],
+            wheels[2],
+            wheels[3],
+            lyap,
+            *xs,
+        )
+        if record_every and k % record_every == 0:
+            q, qd = plant.generalized()
+            extra_buf[k] = (*y, *plant.wheel_normal_forces(), *q, *qd)
+        plant.step(applied[0], applied[1])
+        if progress is not None and k % 1000 == 0:
+            progress(k, n)
+        if k + 1 - flushed >= block:
+            for sink in sinks:
+                sink.block(rec, flushed, k + 1)
+            flushed = k + 1
+    if progress is not None:
+        progress(n, n)
+    return status, stop, flushed, x
+
+
+def _run_compiled(
+    plant, controller, scenario, p, n, decimation, record_every, sensor_model, faults, buf, extra_buf, rec,
+    sinks, block, progress, interrupted,
+):  # fmt: skip
+    """The loop of run_episode in wipmj.engine, a block of BLOCK_S at a time; (status, stop, flushed, x)."""
+    from wipmj import engine, model
+
+    comp = engine.Compiled(plant, controller, scenario, (p.R, p.D, p.tau_max), decimation, record_every,
+                           sensor_model, faults)  # fmt: skip
+    status, stop, k = "ok", n, 0
+    while k < n:
+        if interrupted:
+            status, stop = "interrupted", k
+            break
+        k1 = min(n, k + block)
+        code, at = comp.advance(k, k1, n, buf, extra_buf if record_every else _NO_EXTRAS)
+        if code:
+            status, stop = ("diverged", "fell")[code - 1], at
+            break
+        for sink in sinks:
+            sink.block(rec, k, k1)
+        k = k1
+        if progress is not None:
+            progress(k, n)
+    flushed = k
+    # The plant's own bookkeeping, as the Python loop leaves it (the compiled loop moved its state in place).
+    payload_done = scenario.payload and stop >= int(round(scenario.payload["t_s"] / plant.dt))
+    if isinstance(plant, MujocoPlant):
+        st = comp.st
+        plant._yaw.prev, plant._yaw.turns, plant._s = st[engine.S_YAW_PREV], st[engine.S_TURNS], st[engine.S_S]
+        plant._steps = int(st[engine.S_STEPS])
+        plant._observe()
+        if payload_done:  # the compiled loop scaled the model's mass and inertia
+            plant.params = model.extract_params(plant.model)
+    elif payload_done:
+        plant.scale_body_mass(scenario.payload["mass_factor"])
+    return status, stop, flushed, comp.x
+
+
+def _finish(plant, controller, scenario, rec, sinks, status, stop, flushed, x, dt) -> Episode:
+    """Last block to the sinks, and the Episode of the recorded arrays up to stop."""
+    for sink in sinks:
+        if stop > flushed:
+            sink.block(rec, flushed, stop)
+    if status == "ok" and not np.all(np.isfinite(x)):
+        status = "diverged"
+    rec["saturated"] = rec["saturated"] > 0.5
+    return Episode(
+        t=np.arange(stop) * dt,
+        **{key: value[:stop] for key, value in rec.items()},
+        estimate_names=tuple(controller.state_names),
+        status=status,
+        t_end_s=stop * dt,
+        plant=plant.name,
+        controller=controller.name,
+        scenario=scenario.name,
+    )

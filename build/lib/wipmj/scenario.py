@@ -1,0 +1,278 @@
+"""Scenarios as TOML files: built-ins in wipmj/scenarios/, or a user's file.
+
+Every key is checked (unknown keys, types, signs, NaN) and a bad one raises
+ScenarioError naming the key, the value and what is accepted.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import re
+import tomllib
+from pathlib import Path
+
+import numpy as np
+
+from wipmj.sensors import SensorNoise
+
+BUILTIN_DIR = Path(__file__).resolve().parent / "scenarios"
+
+
+class ScenarioError(ValueError):
+    """A scenario name or file that cannot be used."""
+
+
+# section -> key -> (kind, default); kinds: "real" any finite number, "pos" > 0, "nonneg" >= 0,
+# "int_nonneg", "bool", "str".
+SCHEMA: dict[str, dict[str, tuple[str, object]]] = {
+    "": {"name": ("str", ""), "description": ("str", ""), "duration_s": ("pos", 20.0)},
+    "initial": {
+        "theta_rad": ("real", 0.0),
+        "s_m": ("real", 0.0),
+        "alpha_deg": ("real", 0.0),
+        "omega_rad_s": ("real", 0.0),
+        "v_m_s": ("real", 0.0),
+        "alpha_dot_rad_s": ("real", 0.0),
+    },
+    "reference": {
+        "theta0_rad": ("real", 0.0),
+        "theta_rate_rad_s": ("real", 0.0),
+        "alpha_deg": ("real", 0.0),
+        "v_d_m_s": ("real", 0.0),
+    },
+    "run": {"control_rate_hz": ("nonneg", 0.0), "fall_limit_deg": ("pos", 45.0), "seed": ("int_nonneg", 0)},
+    "sensors": {
+        "gyro_noise_rad_s": ("nonneg", 0.0),
+        "gyro_bias_rad_s": ("real", 0.0),
+        "pitch_noise_deg": ("nonneg", 0.0),
+        "pitch_bias_deg": ("real", 0.0),
+        "encoder_counts_per_rev": ("int_nonneg", 0),
+        "encoder_rate_noise_rad_s": ("nonneg", 0.0),
+    },
+    "ground": {"friction": ("pos", 0.0)},
+    "payload": {"t_s": ("nonneg", 0.0), "mass_factor": ("pos", 1.0)},
+    "push": {"t_s": ("nonneg", 0.0), "duration_s": ("pos", 0.1), "force_n": ("real", 0.0)},
+    # Faults (docs/faults.md): sensor dropout/freeze, IMU bias step, a weak or dead motor, actuator delay,
+    # control-rate drop, a kick (optionally lateral, while turning), a step in the ground.
+    "sensor_fault": {"t_s": ("nonneg", 0.0), "duration_s": ("pos", 0.5), "mode": ("sensor_mode", "freeze")},
+    "imu_bias_step": {"t_s": ("nonneg", 0.0), "pitch_deg": ("real", 0.0), "gyro_rad_s": ("real", 0.0)},
+    "motor_fault": {"t_s": ("nonneg", 0.0), "wheel": ("wheel", "left"), "torque_factor": ("nonneg", 0.0)},
+    "actuator_delay": {"periods": ("int_nonneg", 0)},
+    "rate_drop": {"t_s": ("nonneg", 0.0), "control_rate_hz": ("pos", 100.0)},
+    "kick": {"t_s": ("nonneg", 0.0), "duration_s": ("pos", 0.1), "force_n": ("real", 0.0), "lateral": ("bool", True)},
+    "obstacle": {"distance_m": ("pos", 1.0), "height_m": ("pos", 0.02), "length_m": ("pos", 0.3)},
+    # What validate checks (docs/validation.md); each key overrides what the scenario's content implies.
+    "checks": {
+        "converge": ("bool", None),
+        "settle": ("bool", None),
+        "rms_tilt_deg": ("pos", None),
+        "rolling": ("bool", None),
+    },
+    "controller": {
+        "c1": ("pos", None),
+        "c2": ("pos", None),
+        "c3": ("pos", None),
+        "c4": ("pos", None),
+        "gamma_heading": ("nonneg", None),
+        "gamma_tilt": ("nonneg", None),
+        "initial_fraction": ("nonneg", None),
+        "normalised_gains": ("bool", None),
+        "bounds": ("bool", None),
+        "leakage": ("nonneg", None),
+        "freeze_on_saturation": ("bool", None),
+    },
+}
+
+FAULT_SECTIONS = ("sensor_fault", "imu_bias_step", "motor_fault", "actuator_delay", "rate_drop", "kick", "obstacle")
+
+ACCEPTED = {
+    "real": "a finite number",
+    "pos": "a finite number > 0",
+    "nonneg": "a finite number >= 0",
+    "int_nonneg": "an integer >= 0",
+    "bool": "true or false",
+    "str": "a string",
+    "sensor_mode": "'freeze' (hold the last reading) or 'zero' (readings drop to 0)",
+    "wheel": "'left' or 'right'",
+}
+CHOICES = {"sensor_mode": ("freeze", "zero"), "wheel": ("left", "right")}
+
+
+SLIP_FRICTION = 0.2  # below this ground friction the wheels are expected to slip (docs/validation.md)
+
+
+@dataclasses.dataclass(frozen=True)
+class Checks:
+    """What validate asks of a controller in a scenario, decided by the scenario's content (or [checks])."""
+
+    converge: bool  # converged by metrics.CONVERGE_BY_S and within the motor limit: the paper's claim
+    settle: bool  # settled over the last validate.SETTLE_WINDOW_S: a disturbance or fault is rejected
+    rms_tilt_deg: float | None  # RMS tilt over the last 5 s at most this: balancing usefully on noisy sensors
+    rolling: bool  # the wheels roll: the full model must follow physics; False: physics must depart (slip)
+
+
+def implied_checks(friction, payload, push, faults, sensors: SensorNoise, table: dict | None) -> Checks:
+    """Checks from the content: slip on a slippery floor, settling after events and faults, an RMS bound
+    on noisy sensors, convergence in the nominal case; a [checks] table overrides any of them."""
+    slip = friction is not None and friction < SLIP_FRICTION
+    disturbed = bool(payload or push or faults)
+    noisy = not sensors.ideal
+    derived = {
+        "converge": not (slip or disturbed or noisy),
+        "settle": disturbed and not slip,
+        "rms_tilt_deg": 1.0 if noisy else None,
+        "rolling": not slip,
+    }
+    return Checks(**{**derived, **(table or {})})
+
+
+@dataclasses.dataclass(frozen=True)
+class Scenario:
+    """A validated scenario; optional sections are None when absent."""
+
+    name: str
+    description: str
+    duration_s: float
+    zeta0: np.ndarray
+    zeta_dot0: np.ndarray
+    reference: dict
+    run: dict
+    sensors: SensorNoise
+    friction: float | None
+    payload: dict | None
+    push: dict | None
+    controller: dict
+    faults: dict  # section name -> validated table, for the fault sections present
+    checks: Checks
+    source_text: str
+    source: str
+
+
+def _check_value(where: str, kind: str, value: object) -> object:
+    ok = False
+    if kind == "str":
+        ok = isinstance(value, str)
+    elif kind in CHOICES:
+        ok = value in CHOICES[kind]
+    elif kind == "bool":
+        ok = isinstance(value, bool)
+    elif kind == "int_nonneg":
+        ok = isinstance(value, int) and not isinstance(value, bool) and value >= 0
+    elif isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value):
+        ok = kind == "real" or (kind == "pos" and value > 0) or (kind == "nonneg" and value >= 0)
+    if not ok:
+        raise ScenarioError(f"{where} = {value!r}: expected {ACCEPTED[kind]}")
+    return float(value) if kind in ("real", "pos", "nonneg") else value
+
+
+def _section(doc: dict, section: str, source: str) -> dict | None:
+    spec = SCHEMA[section]
+    raw = {k: v for k, v in doc.items() if not isinstance(v, dict)} if section == "" else doc.get(section)
+    if raw is None:
+        return None
+    prefix = f"{section}." if section else ""
+    if not isinstance(raw, dict):
+        raise ScenarioError(f"{source}: '{section}' = {raw!r}: expected a table [{section}]")
+    out = {}
+    for key, value in raw.items():
+        if key not in spec:
+            raise ScenarioError(
+                f"{source}: unknown key '{prefix}{key}' (accepted in [{section or 'top level'}]: {', '.join(spec)})"
+            )
+        out[key] = _check_value(f"{source}: '{prefix}{key}'", spec[key][0], value)
+    return {k: out.get(k, default) for k, (_, default) in spec.items() if k in out or default is not None}
+
+
+def parse(text: str, source: str = "<scenario>") -> Scenario:
+    """Validate TOML text into a Scenario."""
+    if not text.strip():
+        raise ScenarioError(f"{source}: empty scenario file (expected TOML with at least duration_s)")
+    try:
+        doc = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"{source}: not valid TOML: {exc}") from None
+    unknown = [k for k, v in doc.items() if isinstance(v, dict) and k not in SCHEMA]
+    if unknown:
+        names = ", ".join(f"[{s}]" for s in SCHEMA if s)
+        raise ScenarioError(f"{source}: unknown section [{unknown[0]}] (accepted: {names})")
+    top = _section(doc, "", source)
+    init = _section(doc, "initial", source) or _section({"initial": {}}, "initial", source)
+    ref = _section(doc, "reference", source) or _section({"reference": {}}, "reference", source)
+    run = _section(doc, "run", source) or _section({"run": {}}, "run", source)
+    noise = _section(doc, "sensors", source) or {}
+    ground = _section(doc, "ground", source)
+    sensors = SensorNoise(**noise, seed=run["seed"])
+    payload, push = _section(doc, "payload", source), _section(doc, "push", source)
+    faults = {k: v for k in FAULT_SECTIONS if (v := _section(doc, k, source)) is not None}
+    friction = ground["friction"] if ground else None
+    return Scenario(
+        name=top["name"] or Path(source).stem,
+        description=top["description"],
+        duration_s=top["duration_s"],
+        zeta0=np.array([init["theta_rad"], init["s_m"], math.radians(init["alpha_deg"])]),
+        zeta_dot0=np.array([init["omega_rad_s"], init["v_m_s"], init["alpha_dot_rad_s"]]),
+        reference=ref,
+        run=run,
+        sensors=sensors,
+        friction=friction,
+        payload=payload,
+        push=push,
+        controller=_section(doc, "controller", source) or {},
+        faults=faults,
+        checks=implied_checks(friction, payload, push, faults, sensors, _section(doc, "checks", source)),
+        source_text=text,
+        source=source,
+    )
+
+
+def builtin_names() -> list[str]:
+    """Names of the scenarios shipped with wipmj."""
+    return sorted(p.stem for p in BUILTIN_DIR.glob("*.toml"))
+
+
+def load(name_or_path: str) -> Scenario:
+    """A built-in scenario by name, or a TOML file by path."""
+    path = Path(name_or_path)
+    if name_or_path in builtin_names():
+        path = BUILTIN_DIR / f"{name_or_path}.toml"
+    elif not (path.suffix == ".toml" or path.exists()):
+        raise ScenarioError(
+            f"unknown scenario {name_or_path!r}; built-ins: {', '.join(builtin_names())} (or a .toml path)"
+        )
+    if not path.is_file():
+        raise ScenarioError(f"scenario file not found: {path}")
+    try:
+        text = path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ScenarioError(f"cannot read scenario {path}: {exc}") from None
+    return parse(text, str(path))
+
+
+def reference_trajectory(sc: Scenario):
+    """The scenario's desired trajectory (controllers.reference.RampHeading)."""
+    from controllers.reference import RampHeading
+
+    r = sc.reference
+    return RampHeading(
+        theta0_rad=r["theta0_rad"],
+        rate_rad_s=r["theta_rate_rad_s"],
+        alpha_rad=math.radians(r["alpha_deg"]),
+        v_d_m_s=r["v_d_m_s"],
+    )
+
+
+def replace_duration(sc: Scenario, duration_s: float) -> Scenario:
+    """The same scenario with another duration [s]; its source text (logged with the run) says so too."""
+    lines = sc.source_text.splitlines()
+    top = next((i for i, line in enumerate(lines) if line.lstrip().startswith("[")), len(lines))
+    setting = f"duration_s = {duration_s!r}  # overridden for this run"
+    for i in range(top):
+        if re.match(r"\s*duration_s\s*=", lines[i]):
+            lines[i] = setting
+            break
+    else:
+        lines.insert(0, setting)
+    text = "\n".join(lines) + "\n"
+    assert parse(text, sc.source).duration_s == duration_s  # the logged text is the scenario as run
+    return dataclasses.replace(sc, duration_s=duration_s, source_text=text)

@@ -1,0 +1,284 @@
+"""``wipmj sweep``: Monte-Carlo or grid sweeps of batched MuJoCo episodes on any executor.
+
+Episodes run in chunks through batch.run_batch; a chunk is one task for a
+concurrent.futures-style executor (a local process pool, or a Dask cluster's
+``client.get_executor()``), so the same command scales from 2 cores to a cluster.
+Only per-episode summaries are kept; they are appended to episodes.csv as chunks
+finish, so an interrupted sweep keeps every finished chunk and ``--resume`` skips them.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures
+import csv
+import itertools
+import math
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import scipy.stats
+
+from wipmj import batch
+from wipmj.progress import bar as progress_bar
+
+COLUMNS = [
+    "index",
+    "chunk",
+    *batch.VARIABLES,
+    "status",
+    "converged",
+    "t_converge_s",
+    "max_abs_tilt_deg",
+    "rms_tilt_deg_after_10s",
+    "peak_wheel_torque_nm",
+    "saturation_fraction",
+    "final_speed_m_s",
+]
+
+
+class SweepError(ValueError):
+    """A sweep specification that cannot be used."""
+
+
+# Values a variable accepts: (smallest, description); factors and gains must be positive.
+MINIMUM = {
+    "rider_mass_factor": (0.0, "> 0"),
+    "com_height_factor": (0.0, "> 0"),
+    "friction": (0.0, "> 0"),
+    "gain_scale": (0.0, "> 0"),
+    "initial_fraction": (0.0, ">= 0 (0: estimates start at zero)"),
+}
+
+
+def parse_spec(text: str) -> tuple[str, tuple]:
+    """KEY=SPEC -> (key, spec); SPEC is uniform:LO,HI | grid:LO,HI,K | choice:A,B,... | a number."""
+    if "=" not in text:
+        raise SweepError(f"--vary {text!r}: expected KEY=SPEC, e.g. alpha0_deg=uniform:0,30")
+    key, spec = text.split("=", 1)
+    if key not in batch.VARIABLES:
+        raise SweepError(f"--vary {text!r}: unknown variable {key!r}; available: {', '.join(batch.VARIABLES)}")
+    kind, _, args = spec.partition(":")
+    try:
+        if not args:
+            kind, args = "fixed", spec
+        nums = [float(a) for a in args.split(",")]
+    except ValueError:
+        raise SweepError(
+            f"--vary {text!r}: expected numbers in uniform:LO,HI, grid:LO,HI,K, choice:A,B or a number"
+        ) from None
+    if not all(math.isfinite(x) for x in nums):
+        raise SweepError(f"--vary {text!r}: values must be finite")
+    lowest, accepted = MINIMUM.get(key, (-math.inf, "any number"))
+    bounds = nums[:2] if kind == "grid" else nums
+    if any(x < lowest or (x == lowest and key != "initial_fraction") for x in bounds):
+        raise SweepError(f"--vary {text!r}: {key} must be {accepted}")
+    if kind == "fixed" and len(nums) == 1:
+        return key, ("fixed", nums[0])
+    if kind == "uniform" and len(nums) == 2 and nums[0] <= nums[1]:
+        return key, ("uniform", nums[0], nums[1])
+    if kind == "grid" and len(nums) == 3 and nums[0] <= nums[1] and nums[2] >= 1 and nums[2] == int(nums[2]):
+        return key, ("grid", nums[0], nums[1], int(nums[2]))
+    if kind == "choice" and nums:
+        return key, ("choice", *nums)
+    raise SweepError(f"--vary {text!r}: expected uniform:LO,HI (LO <= HI), grid:LO,HI,K (K >= 1) or choice:A,B,...")
+
+
+def design(specs: dict[str, tuple], n: int | None, seed: int) -> list[dict]:
+    """Episode parameters: the grid product, or n random draws (seeded); fixed values apply to all."""
+    grids = {k: s for k, s in specs.items() if s[0] == "grid"}
+    random = {k: s for k, s in specs.items() if s[0] in ("uniform", "choice")}
+    if grids and random:
+        raise SweepError(
+            "mix of grid and random specs: use either grid:... for every swept variable, or uniform/choice with --n"
+        )
+    fixed = {k: s[1] for k, s in specs.items() if s[0] == "fixed"}
+    if grids:
+        axes = [np.linspace(s[1], s[2], s[3]) for s in grids.values()]
+        return [{**fixed, **dict(zip(grids, map(float, point)))} for point in itertools.product(*axes)]
+    if n is None or n < 1:
+        raise SweepError("--n N (>= 1) is needed for uniform or choice specs")
+    rng = np.random.default_rng(seed)
+    draws = {}
+    for k, s in random.items():
+        draws[k] = rng.uniform(s[1], s[2], n) if s[0] == "uniform" else rng.choice(np.array(s[1:]), n)
+    return [{**fixed, **{k: float(v[i]) for k, v in draws.items()}} for i in range(n)]
+
+
+def run_chunk(task: dict) -> dict:
+    """Worker: one chunk of episodes through the batched runner."""
+    from wipmj import scenario
+
+    sc = scenario.parse(task["scenario_text"], task["scenario_name"])
+    variants = [batch.Variant(**p) for p in task["params"]]
+    summaries = batch.run_batch(sc, task["controller"], variants, task["model"], nthread=1)
+    return {"chunk": task["chunk"], "indices": task["indices"], "params": task["params"], "summaries": summaries}
+
+
+def make_executor(spec: str, jobs: int):
+    """'local' -> a process pool of `jobs`; 'dask://HOST:PORT' -> that cluster's executor."""
+    if spec == "local":
+        return concurrent.futures.ProcessPoolExecutor(max_workers=jobs), None
+    if spec.startswith("dask://"):
+        try:
+            from distributed import Client
+        except ImportError:
+            raise SweepError(
+                "--executor dask://... needs the 'distributed' package: pip install 'wipmj[dist]'"
+            ) from None
+        try:
+            client = Client("tcp://" + spec[len("dask://") :], timeout=10)
+        except OSError as exc:
+            raise SweepError(f"cannot reach the Dask scheduler at {spec}: {exc}") from None
+        return client.get_executor(), client
+    raise SweepError(f"--executor {spec!r}: expected 'local' or 'dask://HOST:PORT'")
+
+
+def wilson(successes: int, n: int) -> tuple[float, float]:
+    """95 % Wilson score interval of a success rate (scipy.stats.binomtest; (0, 1) with no episodes)."""
+    if n == 0:
+        return (0.0, 1.0)
+    ci = scipy.stats.binomtest(successes, n).proportion_ci(confidence_level=0.95, method="wilson")
+    return (float(ci.low), float(ci.high))
+
+
+def _rows(result: dict) -> list[dict]:
+    rows = []
+    for i, p, s in zip(result["indices"], result["params"], result["summaries"]):
+        full = {**{k: "" for k in batch.VARIABLES}, **p}
+        rows.append(
+            {"index": i, "chunk": result["chunk"], **full, **{k: s.get(k) for k in COLUMNS[2 + len(batch.VARIABLES) :]}}
+        )
+    return rows
+
+
+def read_done(csv_path: Path) -> dict[int, dict]:
+    """Episodes already in episodes.csv (for --resume)."""
+    if not csv_path.exists():
+        return {}
+    with open(csv_path, newline="") as f:
+        return {int(r["index"]): r for r in csv.DictReader(f)}
+
+
+def run_sweep(
+    scenario_name: str,
+    scenario_text: str,
+    controller: str,
+    params: list[dict],
+    out: Path,
+    model: str | None,
+    executor_spec: str = "local",
+    jobs: int = 2,
+    chunk: int = 64,
+    resume: bool = False,
+    progress=sys.stderr,
+) -> dict:
+    """Run (or resume) the sweep; rows are appended to out/episodes.csv as chunks finish."""
+    out.mkdir(parents=True, exist_ok=True)
+    csv_path = out / "episodes.csv"
+    done = read_done(csv_path) if resume else {}
+    todo = [i for i in range(len(params)) if i not in done]
+    first_chunk = 1 + max((int(r["chunk"]) for r in done.values()), default=-1)
+    tasks = [
+        {
+            "chunk": first_chunk + c,
+            "indices": todo[c * chunk : (c + 1) * chunk],
+            "params": [params[i] for i in todo[c * chunk : (c + 1) * chunk]],
+            "scenario_text": scenario_text,
+            "scenario_name": scenario_name,
+            "controller": controller,
+            "model": model,
+        }
+        for c in range(math.ceil(len(todo) / chunk))
+    ]
+    new_file = not csv_path.exists() or not resume
+    start = time.time()
+    executor, client = make_executor(executor_spec, jobs)
+    shown = progress_bar(len(todo), f"sweep {scenario_name}", enabled=progress is not None and progress is not False)
+    try:
+        with shown, open(csv_path, "w" if new_file else "a", newline="") as f:
+            writer = csv.DictWriter(f, fieldnames=COLUMNS)
+            if new_file:
+                writer.writeheader()
+            futures = [executor.submit(run_chunk, t) for t in tasks]
+            for fut in concurrent.futures.as_completed(futures):
+                rows = _rows(fut.result())
+                writer.writerows(rows)
+                f.flush()
+                os.fsync(f.fileno())
+                shown.update(len(rows))
+    finally:
+        executor.shutdown(wait=True, cancel_futures=True) if client is None else client.close()
+    return summarize(csv_path, time.time() - start, len(done))
+
+
+def summarize(csv_path: Path, elapsed_s: float, resumed: int) -> dict:
+    """Success rate (converged) with its Wilson interval, status counts, from episodes.csv."""
+    rows = list(read_done(csv_path).values())
+    n = len(rows)
+    ok = sum(r["converged"] == "True" for r in rows)
+    statuses: dict[str, int] = {}
+    for r in rows:
+        statuses[r["status"]] = statuses.get(r["status"], 0) + 1
+    lo, hi = wilson(ok, n)
+    return {
+        "n_episodes": n,
+        "n_converged": ok,
+        "success_rate": ok / n if n else float("nan"),
+        "success_rate_ci95": [lo, hi],
+        "status_counts": statuses,
+        "elapsed_s": elapsed_s,
+        "resumed_from": resumed,
+    }
+
+
+def robustness_map(csv_path: Path, varied: list[str], path: Path) -> None:
+    """Success (and settling time) over the first two swept variables; one variable: binned success rate."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rows = list(read_done(csv_path).values())
+    conv = np.array([r["converged"] == "True" for r in rows])
+    t_c = np.array([float(r["t_converge_s"]) if r["t_converge_s"] not in ("", "None") else np.nan for r in rows])
+    fig, ax = plt.subplots(figsize=(7, 5))
+    if len(varied) >= 2:
+        x = np.array([float(r[varied[0]]) for r in rows])
+        y = np.array([float(r[varied[1]]) for r in rows])
+        sc = ax.scatter(x[conv], y[conv], c=t_c[conv], cmap="viridis", s=18, label="converged (colour: t_converge)")
+        ax.scatter(x[~conv], y[~conv], marker="x", color="red", s=22, label="not converged / fell")
+        fig.colorbar(sc, ax=ax, label="time to converge [s]")
+        ax.set_xlabel(f"{varied[0]} ({batch.VARIABLES[varied[0]]})")
+        ax.set_ylabel(f"{varied[1]} ({batch.VARIABLES[varied[1]]})")
+        ax.legend(fontsize=8, loc="best")
+    elif varied:
+        x = np.array([float(r[varied[0]]) for r in rows])
+        edges = np.linspace(x.min(), x.max(), min(20, max(2, len(x) // 10)) + 1)
+        which = np.clip(np.digitize(x, edges) - 1, 0, len(edges) - 2)
+        rate = [conv[which == i].mean() if np.any(which == i) else np.nan for i in range(len(edges) - 1)]
+        ax.step(edges[:-1], rate, where="post")
+        ax.set_xlabel(f"{varied[0]} ({batch.VARIABLES[varied[0]]})")
+        ax.set_ylabel("success rate")
+        ax.set_ylim(-0.05, 1.05)
+    ax.grid(alpha=0.3)
+    ax.set_title("robustness map (success: converged by 5 s and stays)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+
+
+def worst(csv_path: Path, k: int) -> list[dict]:
+    """The k episodes with the largest peak tilt (fallen ones first)."""
+    rows = list(read_done(csv_path).values())
+    rows.sort(key=lambda r: (r["status"] == "ok", -float(r["max_abs_tilt_deg"] or 0)))
+    return rows[:k]
+
+
+def write_summary(path: Path, data: dict) -> None:
+    """Atomic JSON write, non-finite floats as null (the CLI's writer)."""
+    from wipmj.output import write_json
+
+    write_json(path, data)

@@ -1,0 +1,460 @@
+"""``wipmj validate``: scenario x controller cases, each on MuJoCo and both analytic plants,
+checked against the criteria of docs/validation.md, with a report people can read."""
+
+from __future__ import annotations
+
+import concurrent.futures
+import dataclasses
+import hashlib
+import json
+import math
+import os
+import sys
+import time
+import zipfile
+from pathlib import Path
+
+import mujoco
+import numpy as np
+
+import wipmj
+from wipmj import compare, metrics
+from wipmj.mcaplog import git_commit
+from wipmj.model import DEFAULT_MODEL
+from wipmj.plants import PLANTS
+from wipmj.progress import bar
+from wipmj.scenario import BUILTIN_DIR, SLIP_FRICTION
+
+
+def builtin_path(name: str) -> Path | None:
+    """The TOML file of a built-in scenario (None for a user's file path)."""
+    path = BUILTIN_DIR / f"{name}.toml"
+    return path if path.exists() else (Path(name) if Path(name).exists() else None)
+
+
+def load_scenario(name: str):
+    """The Scenario of a case (built-in name or TOML path)."""
+    from wipmj import scenario
+
+    return scenario.load(name)
+
+
+def scenario_seed(name: str) -> int:
+    """The scenario's [run] seed."""
+    return load_scenario(name).run["seed"]
+
+
+CONTROLLERS_DEFAULT = ("backstepping", "backstepping-weighted", "backstepping-fixed", "lqr")
+SUITES = {
+    "default": {s: CONTROLLERS_DEFAULT for s in ("paper", "payload", "push", "noisy-sensors", "low-friction")},
+    "ci": {"paper": ("backstepping", "lqr"), "payload": ("backstepping", "lqr")},
+    "paper": {"paper": ("backstepping", "backstepping-weighted")},  # the paper's law and ours
+}
+
+# Criteria (docs/validation.md gives the reasoning for each number).
+FULL_GAP_LIMITS = {
+    "rms_alpha_deg": 0.01,
+    "rms_theta_rad": 2e-4,
+    "rms_v_m_s": 0.02,
+    "rms_tau_l_nm": 0.02,
+    "rms_tau_r_nm": 0.02,
+}
+SETTLE_WINDOW_S = 2.0
+
+
+@dataclasses.dataclass
+class Check:
+    name: str
+    passed: bool
+    detail: str
+    row: str  # the plant row of the table this check belongs to
+
+
+def settled_at_end(ep, window_s: float = SETTLE_WINDOW_S) -> bool:
+    """|alpha| < 0.5 deg and |theta - theta_d| < 0.01 rad over the final window."""
+    if ep.status != "ok":
+        return False
+    return bool(np.all(metrics.within_tolerance(ep)[ep.t >= ep.t_end_s - window_s]))
+
+
+def closed_loop_checks(checks, plant: str, ep, m: dict) -> list[Check]:
+    """What the scenario asks of the controller on one plant (scenario.Checks)."""
+    out = [
+        Check(
+            f"{plant}: balances",
+            m["status"] == "ok",
+            m["status"] + (f" at {m['t_end_s']:.2f} s" if m["status"] != "ok" else ""),
+            plant,
+        )
+    ]
+    if checks.converge:
+        t_c = m["t_converge_s"]
+        out.append(
+            Check(
+                f"{plant}: converged by {metrics.CONVERGE_BY_S:.0f} s",
+                m["converged"],
+                f"t_converge {t_c:.2f} s" if t_c is not None else "never",
+                plant,
+            )
+        )
+        out.append(
+            Check(
+                f"{plant}: within motor limit",
+                m["saturation_fraction"] == 0.0,
+                f"saturated {100 * m['saturation_fraction']:.1f} % of steps",
+                plant,
+            )
+        )
+    if checks.settle:
+        out.append(
+            Check(
+                f"{plant}: settled in the last {SETTLE_WINDOW_S:.0f} s",
+                settled_at_end(ep),
+                f"final |alpha| {abs(math.degrees(ep.truth[-1, 2])) if ep.n else float('nan'):.3f} deg",
+                plant,
+            )
+        )
+    if checks.rms_tilt_deg is not None:
+        last = ep.t >= ep.t_end_s - 5.0
+        rms = float(np.sqrt(np.mean(np.degrees(ep.truth[last, 2]) ** 2))) if ep.n else float("nan")
+        out.append(
+            Check(
+                f"{plant}: RMS tilt over the last 5 s <= {checks.rms_tilt_deg:g} deg",
+                m["status"] == "ok" and rms <= checks.rms_tilt_deg,
+                f"{rms:.3f} deg",
+                plant,
+            )
+        )
+    return out
+
+
+def gap_checks(checks, gap_full: dict, gap_paper: dict) -> list[Check]:
+    """Is the full model faithful to physics, and does the paper model miss more?"""
+    if checks.rolling:
+        bad = [
+            f"{k} {gap_full.get(k, float('nan')):.3g} > {v:g}"
+            for k, v in FULL_GAP_LIMITS.items()
+            if not gap_full.get(k, math.inf) <= v
+        ]
+        div = gap_full.get("divergence_time_s")
+        out = [
+            Check(
+                "full model follows physics",
+                not bad and div is None,
+                "; ".join(bad)
+                or (
+                    f"diverged at {div:.2f} s"
+                    if div is not None
+                    else f"RMS alpha {gap_full['rms_alpha_deg']:.4f} deg, "
+                    f"theta {gap_full['rms_theta_rad']:.1e} rad, v {gap_full['rms_v_m_s']:.4f} m/s"
+                ),
+                "full",
+            )
+        ]
+        # Which model is closer only means something where both assume what physics does (rolling).
+        out.append(
+            Check(
+                "paper model departs more than the full model",
+                gap_paper.get("rms_alpha_deg", 0) > gap_full.get("rms_alpha_deg", math.inf),
+                f"RMS alpha gap paper {gap_paper.get('rms_alpha_deg', float('nan')):.3f} deg vs full "
+                f"{gap_full.get('rms_alpha_deg', float('nan')):.4f} deg",
+                "paper",
+            )
+        )
+    else:  # the wheels slip: the no-slip model must be seen to break
+        div = gap_full.get("divergence_time_s")
+        out = [
+            Check(
+                "physics departs from the no-slip model (wheels slip)",
+                div is not None,
+                f"diverged at {div:.2f} s" if div is not None else "no divergence",
+                "full",
+            )
+        ]
+    return out
+
+
+EPISODE_FIELDS = (
+    "t",
+    "truth",
+    "estimate",
+    "reference",
+    "tau_generalized",
+    "tau_wheels",
+    "saturated",
+    "estimates",
+    "lyapunov",
+    "normal_forces",
+    "qpos",
+)
+
+
+def save_episode(path: Path, ep, summary: dict) -> None:
+    """A finished episode and its summary, written atomically (temp file, then rename)."""
+    tmp = path.with_name(path.name + ".tmp.npz")
+    meta = {k: getattr(ep, k) for k in ("estimate_names", "status", "t_end_s", "plant", "controller", "scenario")}
+    np.savez_compressed(
+        tmp,
+        **{k: getattr(ep, k) for k in EPISODE_FIELDS},
+        meta=json.dumps({**meta, "estimate_names": list(ep.estimate_names)}),
+        summary=json.dumps(summary, default=str),
+    )
+    os.replace(tmp, path)
+
+
+def load_episode(path: Path):
+    """(episode, summary) saved by save_episode, or None if the file is missing or damaged."""
+    from wipmj.runner import Episode
+
+    try:
+        with np.load(path) as z:
+            meta = json.loads(str(z["meta"]))
+            arrays = {k: z[k] for k in EPISODE_FIELDS}
+            summary = json.loads(str(z["summary"]))
+    except (OSError, KeyError, ValueError, EOFError, zipfile.BadZipFile):
+        return None
+    n = len(arrays["t"])
+    ep = Episode(
+        **arrays,
+        sensors=np.zeros((n, 0)),
+        qvel=np.zeros((n, 0)),
+        **{**meta, "estimate_names": tuple(meta["estimate_names"])},
+    )
+    return ep, summary
+
+
+def run_one(task: dict) -> dict:
+    """Worker: one episode; saves it (for --resume) and returns it with its summary, or the error."""
+    from wipmj import assembly, scenario
+    from wipmj.runner import run_episode
+
+    try:
+        sc = scenario.load(task["scenario"])
+        if task.get("duration_s"):
+            sc = scenario.replace_duration(sc, task["duration_s"])
+        plant, ctrl = assembly.build(task["plant"], task["model"], task["controller"], sc)
+        sinks = assembly.episode_sinks(
+            task["model"], plant, ctrl, sc, mcap_path=task["mcap"], log_rate=task["log_rate"]
+        )
+        ep = run_episode(plant, ctrl, sc, sinks=sinks, engine=task.get("engine", "auto"))
+        summary = metrics.summarize(ep)
+        for sink in sinks:
+            sink.close(summary)
+        ep.sensors = ep.sensors[:0]  # not needed for the report; keeps the result small
+        ep.qvel = ep.qvel[:0]
+        if ep.status != "interrupted":  # an interrupted episode is not finished: --resume reruns it
+            save_episode(Path(task["saved"]), ep, summary)
+        return {"task": task, "episode": ep, "summary": summary, "error": None}
+    except Exception as exc:  # a crashing case is reported, the others still run
+        return {"task": task, "episode": None, "summary": None, "error": f"{type(exc).__name__}: {exc}"}
+
+
+def plan(suite: str, cases: list[str] | None) -> list[tuple[str, str]]:
+    """The (scenario, controller) cases of a suite, optionally filtered by 'scenario/controller' names."""
+    all_cases = [(s, c) for s, ctrls in SUITES[suite].items() for c in ctrls]
+    if not cases:
+        return all_cases
+    names = {f"{s}/{c}": (s, c) for s, c in all_cases}
+    return [names[c] for c in cases]
+
+
+def case_names(suite: str) -> list[str]:
+    """Names 'scenario/controller' in a suite."""
+    return [f"{s}/{c}" for s, c in plan(suite, None)]
+
+
+def run_suite(
+    suite: str,
+    out_dir: Path,
+    model: str | None,
+    jobs: int,
+    cases: list[str] | None = None,
+    log_rate: float | None = 100.0,
+    duration_s: float | None = None,
+    progress=sys.stderr,
+    resume: bool = False,
+    engine: str = "auto",
+) -> dict:
+    """Run every episode of the suite (in parallel), then build the report dictionary.
+
+    Each finished episode is saved to out_dir/episodes/ as it completes; with resume=True the
+    saved ones are loaded instead of run again.
+    """
+    logs, saved = out_dir / "logs", out_dir / "episodes"
+    logs.mkdir(parents=True, exist_ok=True)
+    saved.mkdir(exist_ok=True)
+    tasks = []
+    for scenario_name, controller in plan(suite, cases):
+        for plant in PLANTS:
+            stem = f"{scenario_name}__{controller}__{plant}"
+            tasks.append(
+                {
+                    "scenario": scenario_name,
+                    "controller": controller,
+                    "plant": plant,
+                    "model": model,
+                    "mcap": str(logs / f"{stem}.mcap"),
+                    "saved": str(saved / f"{stem}.npz"),
+                    "log_rate": log_rate,
+                    "duration_s": duration_s,
+                    "engine": engine,
+                }
+            )
+    results = {}
+    todo = []
+    for t in tasks:
+        old = load_episode(Path(t["saved"])) if resume else None
+        if old is None:
+            todo.append(t)
+        else:
+            results[(t["scenario"], t["controller"], t["plant"])] = {
+                "task": t,
+                "episode": old[0],
+                "summary": old[1],
+                "error": None,
+            }
+    start = time.time()
+    shown = bar(len(todo), f"validate {suite}", enabled=progress is not None and progress is not False)
+    with shown, concurrent.futures.ProcessPoolExecutor(max_workers=jobs) as pool:
+        futures = [pool.submit(run_one, t) for t in todo]
+        for fut in concurrent.futures.as_completed(futures):
+            r = fut.result()
+            t = r["task"]
+            results[(t["scenario"], t["controller"], t["plant"])] = r
+            state = r["error"] and "ERROR" or r["summary"]["status"]
+            shown.set_postfix_str(f"{t['scenario']}/{t['controller']} on {t['plant']}: {state}")
+            shown.update(1)
+    report = build_report(suite, plan(suite, cases), results, model, time.time() - start)
+    report["resumed_episodes"] = len(tasks) - len(todo)
+    return report
+
+
+def build_report(suite, cases, results, model, elapsed_s) -> dict:
+    """Checks and figures per case; 'passed' when every check of every case passed."""
+    report_cases = []
+    for scenario_name, controller in cases:
+        runs = {p: results[(scenario_name, controller, p)] for p in PLANTS}
+        entry = {
+            "name": f"{scenario_name}/{controller}",
+            "scenario": scenario_name,
+            "controller": controller,
+            "plants": {},
+            "checks": [],
+            "gaps": {},
+            "error": None,
+        }
+        errors = [f"{p}: {r['error']}" for p, r in runs.items() if r["error"]]
+        for p, r in runs.items():
+            entry["plants"][p] = {**(r["summary"] or {}), "mcap": Path(r["task"]["mcap"]).name}
+        if errors:
+            entry["error"] = "; ".join(errors)
+            entry["checks"].append(dataclasses.asdict(Check("runs without error", False, entry["error"], "mujoco")))
+        else:
+            implied = load_scenario(scenario_name).checks
+            checks = []
+            for p, r in runs.items():
+                checks += closed_loop_checks(implied, p, r["episode"], r["summary"])
+            physics = runs["mujoco"]["episode"]
+            entry["gaps"] = {v: compare.gap(physics, runs[v]["episode"]) for v in ("full", "paper")}
+            checks += gap_checks(implied, entry["gaps"]["full"], entry["gaps"]["paper"])
+            entry["checks"] = [dataclasses.asdict(c) for c in checks]
+        entry["passed"] = all(c["passed"] for c in entry["checks"])
+        report_cases.append(entry)
+    model_path = Path(model) if model else DEFAULT_MODEL
+    model_sha = hashlib.sha256(model_path.read_bytes()).hexdigest()
+    for case in report_cases:
+        sc_path = builtin_path(case["scenario"])
+        case["rerun"] = {
+            "commands": [
+                f"wipmj run {case['scenario']} --plant {p} --controller {case['controller']}"
+                + (f" --model {model}" if model else "")
+                for p in PLANTS
+            ],
+            "scenario_sha256": hashlib.sha256(sc_path.read_bytes()).hexdigest() if sc_path else None,
+            "model_sha256": model_sha,
+            "seed": scenario_seed(case["scenario"]),
+        }
+    return {
+        "schema": "wipmj.validate/1",
+        "suite": suite,
+        "model": model or "models/wip.xml",
+        "model_sha256": model_sha,
+        "passed": all(c["passed"] for c in report_cases),
+        "n_cases": len(report_cases),
+        "n_failed": sum(not c["passed"] for c in report_cases),
+        "elapsed_s": elapsed_s,
+        "versions": {"wipmj": wipmj.__version__, "mujoco": mujoco.__version__, "git_commit": git_commit()},
+        "criteria": {
+            "full_gap_limits": FULL_GAP_LIMITS,
+            "divergence_bounds": compare.DIVERGENCE_BOUNDS,
+            "tilt_tol_deg": metrics.TILT_TOL_DEG,
+            "heading_tol_rad": metrics.HEADING_TOL_RAD,
+            "converge_by_s": metrics.CONVERGE_BY_S,
+            "settle_window_s": SETTLE_WINDOW_S,
+            "slip_friction": SLIP_FRICTION,
+        },
+        "cases": report_cases,
+        "_episodes": {f"{s}/{c}/{p}": r["episode"] for (s, c, p), r in results.items() if r["episode"] is not None},
+    }
+
+
+def _fmt(v, spec=".2f", none="-"):
+    return none if v is None or (isinstance(v, float) and math.isnan(v)) else format(v, spec)
+
+
+def table(report: dict) -> str:
+    """One row per case and plant: the figures and the analytic-vs-physics gap, with pass/fail."""
+    head = (
+        f"{'case':34s} {'plant':7s} {'status':9s} {'conv':4s} {'t_conv':>6s} {'max_a':>6s} {'rms_a10':>7s} "
+        f"{'rms_h10':>8s} {'peak_tau':>8s} {'sat%':>5s} {'gap_a_rms':>9s} {'gap_v_rms':>9s} {'diverge':>7s}  result"
+    )
+    lines = [head, "-" * len(head)]
+    for case in report["cases"]:
+        for p in PLANTS:
+            m = case["plants"].get(p) or {}
+            g = case["gaps"].get(p, {}) if p != "mujoco" else {}
+            own = [c for c in case["checks"] if c["row"] == p]
+            result = "ERROR" if case["error"] else ("pass" if all(c["passed"] for c in own) else "FAIL")
+            lines.append(
+                f"{case['name']:34s} {p:7s} {m.get('status', '-'):9s} {('yes' if m.get('converged') else 'no'):4s} "
+                f"{_fmt(m.get('t_converge_s')):>6s} {_fmt(m.get('max_abs_tilt_deg')):>6s} "
+                f"{_fmt(m.get('rms_tilt_deg_after_10s'), '.3f'):>7s} "
+                f"{_fmt(m.get('rms_heading_err_rad_after_10s'), '.1e'):>8s} "
+                f"{_fmt(m.get('peak_wheel_torque_nm')):>8s} "
+                f"{_fmt(100 * m.get('saturation_fraction', float('nan')), '.1f'):>5s} "
+                f"{_fmt(g.get('rms_alpha_deg'), '.4f'):>9s} {_fmt(g.get('rms_v_m_s'), '.4f'):>9s} "
+                f"{_fmt(g.get('divergence_time_s')):>7s}  {result}"
+            )
+    lines.append(
+        f"{report['n_cases'] - report['n_failed']}/{report['n_cases']} cases passed "
+        f"({report['elapsed_s']:.0f} s); gap = MuJoCo minus analytic plant, RMS over the episode"
+    )
+    return "\n".join(lines)
+
+
+def markdown(report: dict) -> str:
+    """report.md: the table and every failed check with its reason."""
+    out = [
+        f"# wipmj validate — suite `{report['suite']}`",
+        "",
+        f"Model: `{report['model']}`; {report['n_cases'] - report['n_failed']}/{report['n_cases']} cases passed; "
+        f"wipmj {report['versions']['wipmj']}, mujoco {report['versions']['mujoco']}, "
+        f"commit {report['versions']['git_commit'] or 'unknown'}.",
+        "",
+        "Criteria and their reasoning: docs/validation.md.",
+        "",
+        "![gaps](gaps.png)",
+        "",
+        "```",
+        table(report),
+        "```",
+        "",
+    ]
+    failed = [(c["name"], k) for c in report["cases"] for k in c["checks"] if not k["passed"]]
+    out.append("## Failed checks" if failed else "## Failed checks\n\nNone.")
+    for name, k in failed:
+        out.append(f"- **{name}** — {k['name']}: {k['detail']}")
+    out += ["", "## Figures", ""]
+    for c in report["cases"]:
+        out.append(f"- {c['name']}: ![{c['name']}]({c['figure']})" if c.get("figure") else f"- {c['name']}: no figure")
+    return "\n".join(out) + "\n"

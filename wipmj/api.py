@@ -1,0 +1,233 @@
+"""The public Python API of wipmj (docs/api.md).  Everything outside this module is internal and may change.
+
+    from wipmj import api
+    result = api.run("paper", controller="backstepping", plant="mujoco")
+    result.summary["t_converge_s"], result.t, result.tilt_deg
+
+Units are SI unless a name says otherwise (``_deg``, ``_nm``); arrays are numpy, one row per physics step.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from controllers.reference import Reference
+from wipmj import assembly, batch, catalog, metrics, model, plants, scenario
+from wipmj.runner import ENGINES, Episode, run_episode
+
+__all__ = [
+    "CONTROLLERS",
+    "ENGINES",
+    "PLANTS",
+    "Reference",
+    "Result",
+    "Robot",
+    "batch_run",
+    "load_robot",
+    "load_scenario",
+    "make_controller",
+    "run",
+    "scenarios",
+    "validate",
+]
+
+CONTROLLERS: tuple[str, ...] = catalog.CONTROLLERS
+PLANTS: tuple[str, ...] = plants.PLANTS
+_PROTOCOL = ("name", "state_names", "n_adaptive", "freeze_on_saturation", "initial_state", "output", "project")
+
+
+def scenarios() -> list[str]:
+    """Names of the built-in scenarios."""
+    return scenario.builtin_names()
+
+
+@dataclasses.dataclass(frozen=True)
+class Robot:
+    """A robot model: the MJCF file and the physical parameters read from it by name.
+
+    Attributes
+    ----------
+    path : Path
+        The MJCF file.
+    params : WipParams
+        Masses [kg], lengths [m], inertias [kg m^2], friction [N m s/rad], motor limit [N m], timestep [s].
+    """
+
+    path: Path
+    params: Any
+
+
+def load_robot(path: str | Path | None = None) -> Robot:
+    """The robot of an MJCF file (default: the built-in models/wip.xml).
+
+    Raises
+    ------
+    ValueError
+        The file is missing, not valid MJCF, or lacks a name wipmj reads (the message lists them).
+    """
+    if path is not None and not isinstance(path, str | Path):
+        raise TypeError(f"path: expected a str or Path, got {type(path).__name__}")
+    file = Path(path) if path is not None else model.DEFAULT_MODEL
+    return Robot(path=file, params=model.extract_params(model.load_model(file)))
+
+
+def load_scenario(source: str | Path) -> scenario.Scenario:
+    """A scenario: a built-in name ("paper"), a .toml path, or TOML text (anything with a newline).
+
+    Raises
+    ------
+    ValueError
+        Unknown name, missing file, or a key or value the scenario schema does not accept.
+    """
+    if isinstance(source, Path):
+        return scenario.load(str(source))
+    if not isinstance(source, str):
+        raise TypeError(f"source: expected a scenario name, a path or TOML text, got {type(source).__name__}")
+    if "\n" in source:
+        return scenario.parse(source, "<text>")
+    return scenario.load(source)
+
+
+def make_controller(controller: str | Any, robot: Robot | None = None, scenario_: scenario.Scenario | None = None):
+    """A controller: a built-in name (CONTROLLERS), built for the robot and the scenario's [controller]
+    table, or your own object, which must have the attributes of controllers.base.Controller."""
+    if isinstance(controller, str):
+        if controller not in CONTROLLERS:
+            raise ValueError(f"controller {controller!r}: expected one of {', '.join(CONTROLLERS)} or an object")
+        robot = robot or load_robot()
+        return catalog.make_controller(controller, robot.params, scenario_.controller if scenario_ else None)
+    missing = [a for a in _PROTOCOL if not hasattr(controller, a)]
+    if missing:
+        raise TypeError(f"controller: {type(controller).__name__} lacks {', '.join(missing)} (docs/api.md)")
+    return controller
+
+
+@dataclasses.dataclass
+class Result:
+    """One episode: its recorded arrays and its summary.
+
+    Attributes
+    ----------
+    episode : Episode
+        Every recorded array, one row per physics step (docs/api.md lists them with shapes).
+    summary : dict
+        The headline metrics of ``wipmj run --json`` (status, converged, t_converge_s, ...).
+    """
+
+    episode: Episode
+    summary: dict
+
+    @property
+    def t(self) -> np.ndarray:
+        """Time [s], shape (n,)."""
+        return self.episode.t
+
+    @property
+    def zeta(self) -> np.ndarray:
+        """True [theta rad, s m, alpha rad], shape (n, 3)."""
+        return self.episode.truth[:, :3]
+
+    @property
+    def zeta_dot(self) -> np.ndarray:
+        """True [omega rad/s, v m/s, alpha_dot rad/s], shape (n, 3)."""
+        return self.episode.truth[:, 3:]
+
+    @property
+    def tilt_deg(self) -> np.ndarray:
+        """True tilt alpha [deg], shape (n,)."""
+        return np.degrees(self.episode.truth[:, 2])
+
+    @property
+    def tau_wheels_nm(self) -> np.ndarray:
+        """Wheel torques applied [N m], (tau_l, tau_r), shape (n, 2)."""
+        return self.episode.tau_wheels
+
+    @property
+    def estimates(self) -> dict[str, np.ndarray]:
+        """The controller's adaptive estimates by name, each of shape (n,)."""
+        return {name: self.episode.estimates[:, i] for i, name in enumerate(self.episode.estimate_names)}
+
+
+def run(
+    scenario_: str | Path | scenario.Scenario = "paper",
+    controller: str | Any = "backstepping",
+    plant: str = "mujoco",
+    robot: Robot | None = None,
+    duration_s: float | None = None,
+    engine: str = "auto",
+    mcap: str | Path | None = None,
+    rrd: str | Path | None = None,
+    log_rate_hz: float | None = None,
+) -> Result:
+    """Run one closed-loop episode.
+
+    Parameters
+    ----------
+    scenario_ : name, path, TOML text or Scenario
+    controller : a name of CONTROLLERS, or your own controller object (it runs on the Python engine)
+    plant : "mujoco" (contact physics), "full" or "paper" (analytic models)
+    robot : from load_robot (default: the built-in robot)
+    duration_s : overrides the scenario's duration [s]
+    engine : "auto", "compiled" or "python"
+    mcap, rrd : write the episode to an MCAP log / a Rerun recording
+    log_rate_hz : MCAP sample rate (default: every physics step)
+    """
+    sc = scenario_ if isinstance(scenario_, scenario.Scenario) else load_scenario(scenario_)
+    if duration_s is not None:
+        if not isinstance(duration_s, int | float) or not duration_s > 0:
+            raise ValueError(f"duration_s {duration_s!r}: expected a number of seconds > 0")
+        sc = scenario.replace_duration(sc, float(duration_s))
+    if plant not in PLANTS:
+        raise ValueError(f"plant {plant!r}: expected one of {', '.join(PLANTS)}")
+    if engine not in ENGINES:
+        raise ValueError(f"engine {engine!r}: expected one of {', '.join(ENGINES)}")
+    robot = robot or load_robot()
+    the_plant = plants.make_plant(plant, robot.path, sc)
+    ctrl = make_controller(controller, Robot(robot.path, the_plant.params), sc)
+    sinks = assembly.episode_sinks(robot.path, the_plant, ctrl, sc, mcap, log_rate_hz, rrd)
+    ep = run_episode(the_plant, ctrl, sc, sinks=sinks, engine=engine)
+    summary = metrics.summarize(ep)
+    for sink in sinks:
+        sink.close(summary)
+    return Result(ep, summary)
+
+
+def batch_run(
+    scenario_: str | Path | scenario.Scenario,
+    controller: str,
+    variants: list[dict],
+    robot: Robot | None = None,
+    threads: int = 2,
+) -> list[dict]:
+    """Many MuJoCo episodes on `threads` threads; one summary per variant.
+
+    variants : dicts of rider_mass_factor, com_height_factor, alpha0_deg, friction, gain_scale,
+        initial_fraction (any subset; see ``wipmj sweep --help``).
+    """
+    sc = scenario_ if isinstance(scenario_, scenario.Scenario) else load_scenario(scenario_)
+    unknown = sorted({k for v in variants for k in v} - set(batch.VARIABLES))
+    if unknown:
+        raise ValueError(f"variants: unknown keys {', '.join(unknown)}; accepted: {', '.join(batch.VARIABLES)}")
+    path = robot.path if robot else None
+    return batch.run_batch(sc, controller, [batch.Variant(**v) for v in variants], path, nthread=threads)
+
+
+def validate(suite: str = "paper", out: str | Path = "validate-out", robot: Robot | None = None, jobs: int = 2) -> dict:
+    """Run a validation suite (as ``wipmj validate --suite SUITE --out OUT --force``) and return its report.
+
+    Writes report.json, report.md, figures and logs to `out` like the command line.
+    """
+    from wipmj.cli import main
+
+    args = ["validate", "--suite", suite, "--out", str(out), "--force", "--jobs", str(jobs), "--quiet"]
+    if robot is not None:
+        args += ["--model", str(robot.path)]
+    code = main(args)
+    if code == 2:
+        raise ValueError(f"validate: suite {suite!r} or its inputs were refused (see the message above)")
+    return json.loads((Path(out) / "report.json").read_text())
