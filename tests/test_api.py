@@ -32,9 +32,7 @@ def test_scenario_text_and_own_controller():
             return x
 
         def output(self, t, zeta, zeta_dot, ref, x):
-            from controllers.base import Output
-
-            return Output((0.0, 400.0 * zeta[2] + 60.0 * zeta_dot[2]), np.zeros(0), 0.0)
+            return api.Output((0.0, 400.0 * zeta[2] + 60.0 * zeta_dot[2]), np.zeros(0), 0.0)
 
     sc = api.load_scenario("duration_s = 2.0\n[initial]\nalpha_deg = 5.0\n")
     result = api.run(sc, controller=Pd(), plant="full")

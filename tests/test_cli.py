@@ -6,6 +6,7 @@ import sys
 
 import pytest
 
+from wipmj import catalog
 from wipmj.cli import main
 
 
@@ -92,3 +93,19 @@ def test_help_explains_every_option():
     out = wipmj("run", "--help")
     for option in ["--plant", "--controller", "--model", "--json", "--plot", "--duration", "backstepping-full"]:
         assert option in out.stdout
+
+
+def test_version_and_lists(capsys):
+    import mujoco
+
+    with pytest.raises(SystemExit) as exit_:
+        main(["--version"])
+    assert exit_.value.code == 0
+    assert f"mujoco {mujoco.__version__}" in capsys.readouterr().out
+    assert main(["list", "controllers"]) == 0
+    listed = [line.split()[0] for line in capsys.readouterr().out.splitlines()]
+    assert listed == list(catalog.CONTROLLERS)
+    assert main(["list", "scenarios"]) == 0 and "paper" in capsys.readouterr().out
+    assert main(["list", "nothing"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == ["wipmj list: error: unknown list 'nothing'; available: scenarios, controllers, plants"]

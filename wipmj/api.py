@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from controllers.base import Output
 from controllers.reference import Reference
 from wipmj import assembly, batch, catalog, metrics, model, plants, scenario
 from wipmj.runner import ENGINES, Episode, run_episode
@@ -23,6 +24,7 @@ from wipmj.runner import ENGINES, Episode, run_episode
 __all__ = [
     "CONTROLLERS",
     "ENGINES",
+    "Output",
     "PLANTS",
     "Reference",
     "Result",
