@@ -55,28 +55,31 @@ TOPICS: dict[str, tuple[str, dict]] = {
             "saturated_r": {"type": "boolean"},
         },
     ),
-    "/adaptation": ("wipmj.Adaptation", {**_TIME, "estimates": {"type": "object"}, "lyapunov": _NUM}),
+    "/adaptation": ("wipmj.Adaptation", {}),  # properties per episode: _adaptation_props
     "/sensors": (
         "wipmj.Sensors",
         {**_TIME, "gyro": _arr(3), "quat": _arr(4), "enc_pos": _arr(2), "enc_vel": _arr(2), "accel": _arr(3)},
     ),
     "/contact": ("wipmj.Contact", {**_TIME, "normal_force_l": _NUM, "normal_force_r": _NUM}),
-    "/tf": (
-        "foxglove.FrameTransform",
-        {
-            "timestamp": {"type": "object"},
-            "parent_frame_id": {"type": "string"},
-            "child_frame_id": {"type": "string"},
-            "translation": {"type": "object"},
-            "rotation": {"type": "object"},
-        },
-    ),
-    "/scene": ("foxglove.SceneUpdate", {"deletions": {"type": "array"}, "entities": {"type": "array"}}),
+    "/tf": ("foxglove.FrameTransform", None),  # None: the official schema (wipmj/schemas/)
+    "/scene": ("foxglove.SceneUpdate", None),
 }
+ANALYTIC_ONLY_MISSING = ("/contact",)  # the analytic plants model no contact: the channel is left out there
+SCHEMA_DIR = Path(__file__).resolve().parent / "schemas"
 
 
-def _schema_bytes(name: str, props: dict) -> bytes:
+def _schema_bytes(name: str, props: dict | None) -> bytes:
+    """The JSON Schema of a channel: the official Foxglove one (npm @foxglove/schemas 2.1.0, MIT, vendored
+    in wipmj/schemas/), or ours, complete: every object lists its properties, every array its items."""
+    if props is None:
+        return (SCHEMA_DIR / f"{name}.json").read_bytes()
     return json.dumps({"title": name, "type": "object", "properties": props}).encode()
+
+
+def _adaptation_props(names) -> dict:
+    """/adaptation with the controller's estimate names as properties (a viewer can plot each by name)."""
+    estimates = {"type": "object", "properties": {n: _NUM for n in names}, "description": "adaptive estimates"}
+    return {**_TIME, "estimates": estimates, "lyapunov": _NUM}
 
 
 def git_commit() -> str:
@@ -134,7 +137,11 @@ class McapRecorder:
         self._writer = Writer(self._file, chunk_size=CHUNK_BYTES, compression=CompressionType.ZSTD)
         self._writer.start(profile="", library=LIBRARY)
         self._channels = {}
+        self._contact = meta.get("plant") == "mujoco"
         for topic, (name, props) in TOPICS.items():
+            if topic in ANALYTIC_ONLY_MISSING and not self._contact:
+                continue
+            props = _adaptation_props(self.estimate_names) if topic == "/adaptation" else props
             sid = self._writer.register_schema(name=name, encoding="jsonschema", data=_schema_bytes(name, props))
             self._channels[topic] = self._writer.register_channel(topic=topic, message_encoding="json", schema_id=sid)
         now = time.time_ns()
@@ -250,8 +257,9 @@ class McapRecorder:
                 t,
                 {"t": t, "gyro": y[0:3], "quat": y[3:7], "enc_pos": y[7:9], "enc_vel": y[9:11], "accel": y[11:14]},
             )
-            nf = [v if v == v else None for v in cols["normal_forces"][i]]  # NaN (analytic plants) -> null
-            self._write("/contact", t, {"t": t, "normal_force_l": nf[0], "normal_force_r": nf[1]})
+            if self._contact:
+                nf = cols["normal_forces"][i]
+                self._write("/contact", t, {"t": t, "normal_force_l": nf[0], "normal_force_r": nf[1]})
             self._write("/tf", t, _tf(t, "world", "pendulum", q[:3], q[3:7]))
             for j, (wheel, offset) in enumerate(self.wheel_offsets.items()):
                 half = q[7 + j] / 2
