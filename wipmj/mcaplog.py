@@ -18,13 +18,20 @@ from pathlib import Path
 import numpy as np
 from mcap.records import Attachment, Channel, DataEnd, Footer, Message, Metadata
 from mcap.stream_reader import StreamReader
-from mcap.writer import CompressionType, Writer
+from mcap.writer import CompressionType, IndexType, Writer
 
 import wipmj
 
 MAGIC = b"\x89MCAP0\r\n"
-CHUNK_BYTES = 16 * 1024  # small chunks: a SIGKILL loses at most this much (compressed: ~0.1 s of episode)
+# One chunk per runner block (BLOCK_S = 0.25 s of simulated time): block() ends the chunk, so a
+# SIGKILL loses at most the block in progress; the size limit only splits a block that is larger.
+CHUNK_BYTES = 8 * 1024 * 1024
 LIBRARY = f"wipmj/{wipmj.__version__}"
+
+
+# Message indexes stay: Foxglove's indexed reader (@mcap/core ChunkCursor) refuses chunks without them.
+# They are ~16 bytes per message, ~21 % of a log of small messages (scripts/mcap_layout.py).
+INDEXES = IndexType.ALL
 
 
 class LogError(ValueError):
@@ -134,7 +141,7 @@ class McapRecorder:
         self.estimate_names = list(estimate_names)
         self.wheel_offsets = wheel_offsets
         self._file = open(self.path, "wb")
-        self._writer = Writer(self._file, chunk_size=CHUNK_BYTES, compression=CompressionType.ZSTD)
+        self._writer = Writer(self._file, chunk_size=CHUNK_BYTES, compression=CompressionType.ZSTD, index_types=INDEXES)
         self._writer.start(profile="", library=LIBRARY)
         self._channels = {}
         self._contact = meta.get("plant") == "mujoco"
@@ -264,6 +271,7 @@ class McapRecorder:
             for j, (wheel, offset) in enumerate(self.wheel_offsets.items()):
                 half = q[7 + j] / 2
                 self._write("/tf", t, _tf(t, "pendulum", wheel, offset, (np.cos(half), 0.0, np.sin(half), 0.0)))
+        self._writer.flush()  # the block's chunk is on disk: a kill from here on loses only later blocks
 
     def close(self, summary: dict | None = None) -> None:
         """Write the run's summary metrics as metadata and finish the file."""
