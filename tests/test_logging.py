@@ -5,6 +5,7 @@ import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -156,3 +157,24 @@ def test_unreachable_rerun_viewer_loses_nothing_else(tmp_path, capsys):
     )
     assert code in (0, 1) and js.exists()
     assert "Rerun viewer unreachable" in capsys.readouterr().err
+
+
+def test_live_recording_equals_its_replay_entity_by_entity(tmp_path):
+    # A run streamed live to an .rrd and the replay of its MCAP log are the same recording
+    # (`rerun rrd compare`, after compacting both), the axle's path included, on the timeline.
+    live, replayed, log = tmp_path / "live.rrd", tmp_path / "replay.rrd", tmp_path / "run.mcap"
+    assert (
+        main(["run", "paper", "--duration", "1", "--mcap", str(log), "--rrd", str(live), "--quiet"]) == 1
+    )  # 1 s < t_conv
+    assert main(["replay", str(log), "--rrd", str(replayed)]) == 0
+    rerun_cli = str(Path(sys.executable).parent / "rerun")
+    for f in (live, replayed):
+        subprocess.run([rerun_cli, "rrd", "optimize", str(f), "-o", str(f) + ".o"], check=True, capture_output=True)
+    same = subprocess.run(
+        [rerun_cli, "rrd", "compare", "--unordered", str(live) + ".o", str(replayed) + ".o"], capture_output=True
+    )
+    assert same.returncode == 0, same.stderr.decode()[-500:]
+    path_rows = [
+        c.num_rows for c in rr.chunk.RrdReader(str(live)).stream().to_chunks() if c.entity_path == "/world/path"
+    ]
+    assert sum(path_rows) == 1 + 1000  # the static look, and one point per step on the timeline

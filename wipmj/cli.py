@@ -125,7 +125,6 @@ def cmd_replay(args) -> int:
     offsets = geometry.wheel_offsets(mj)
     rerun_view.log_static(rec, geometry.robot_shapes(mj))
     rerun_view.log_series(rec, arrays, offsets)
-    rerun_view.log_path(rec, arrays["qpos"])
     rec.flush()
     print(
         f"replayed {len(arrays['t'])} samples ({log.duration_s():.2f} s) of {log.meta.get('scenario')} on "

@@ -29,11 +29,17 @@ PANELS = {
 
 
 def blueprint() -> rrb.Blueprint:
-    """3D view on the left, the paper-style plots on the right."""
+    """3D view on the left (showing everything up to the time cursor, so the path grows with time),
+    the paper-style plots on the right."""
     plots = [rrb.TimeSeriesView(origin=path, name=title) for path, title in PANELS.items()]
+    so_far = rr.VisibleTimeRange(
+        TIMELINE, start=rr.TimeRangeBoundary.infinite(), end=rr.TimeRangeBoundary.cursor_relative()
+    )
     return rrb.Blueprint(
         rrb.Horizontal(
-            rrb.Spatial3DView(origin="world", name="robot"), rrb.Grid(*plots, grid_columns=2), column_shares=[2, 3]
+            rrb.Spatial3DView(origin="world", name="robot", time_ranges=so_far),
+            rrb.Grid(*plots, grid_columns=2),
+            column_shares=[2, 3],
         ),
         collapse_panels=True,
     )
@@ -72,6 +78,8 @@ def log_static(rec: rr.RecordingStream, shapes) -> None:
         rr.Arrows3D(origins=[[0, 0, 0]], vectors=[[0.6, 0, 0]], colors=[[220, 60, 60]]),
         static=True,
     )
+    # The axle's path: its look is static, its points are on the timeline (log_series).
+    rec.log("world/path", rr.Points3D.from_fields(radii=0.005, colors=[[30, 120, 30]]), static=True)
 
 
 def log_series(rec: rr.RecordingStream, a: dict, wheel_offsets) -> None:
@@ -108,6 +116,7 @@ def log_series(rec: rr.RecordingStream, a: dict, wheel_offsets) -> None:
         indexes=times,
         columns=rr.Transform3D.columns(translation=q[:, 0:3], quaternion=q[:, [4, 5, 6, 3]]),
     )
+    rec.send_columns("world/path", indexes=times, columns=rr.Points3D.columns(positions=q[:, 0:3] * [1, 1, 0]))
     for j, (wheel, offset) in enumerate(wheel_offsets.items()):
         quat = quat_about_y(q[:, 7 + j])[:, [1, 2, 3, 0]]
         rec.send_columns(
@@ -115,13 +124,6 @@ def log_series(rec: rr.RecordingStream, a: dict, wheel_offsets) -> None:
             indexes=times,
             columns=rr.Transform3D.columns(translation=np.tile(offset, (len(q), 1)), quaternion=quat),
         )
-
-
-def log_path(rec: rr.RecordingStream, qpos: np.ndarray) -> None:
-    """The axle's path on the floor so far (static: each call replaces the last)."""
-    if len(qpos) > 1:
-        step = max(1, len(qpos) // 2000)
-        rec.log("world/path", rr.LineStrips3D([qpos[::step, 0:3] * [1, 1, 0]], colors=[[30, 120, 30]]), static=True)
 
 
 def open_stream(app_id: str, rrd: str | None = None, spawn: bool = False, connect: str | None = None):
@@ -153,8 +155,6 @@ class RerunSink:
         self.rec, self.wheel_offsets, self.dt = rec, wheel_offsets, dt
         self.names = list(estimate_names)
         log_static(rec, shapes)
-        self._path = []
-        self._blocks = 0
 
     def block(self, rec_arrays: dict, start: int, stop: int) -> None:
         """Send rows [start, stop)."""
@@ -162,15 +162,9 @@ class RerunSink:
         a["t"] = np.arange(start, stop) * self.dt
         a["estimate_names"] = self.names
         log_series(self.rec, a, self.wheel_offsets)
-        self._path.append(a["qpos"])
-        self._blocks += 1
-        if self._blocks % 8 == 0:  # the path is re-sent whole: every 8 blocks (2 s), and at the end
-            log_path(self.rec, np.concatenate(self._path))
 
     def close(self, summary=None) -> None:
-        """Send the complete path and flush the recording."""
-        if self._path:
-            log_path(self.rec, np.concatenate(self._path))
+        """Flush the recording."""
         try:
             self.rec.flush(timeout_sec=10.0)
         except RuntimeError as exc:  # the viewer went away (or never came up): the episode's other outputs stand
