@@ -74,8 +74,15 @@ def test_replay_rrd_scalars_equal_the_mcap_values(logged, tmp_path):
         series("/plots/tilt/truth"), np.degrees([m["zeta"][2] for m in msgs["/truth"]]), rtol=1e-12
     )
     np.testing.assert_array_equal(series("/plots/wheel_torque/left"), [m["tau_l"] for m in msgs["/control"]])
-    np.testing.assert_array_equal(
-        series("/plots/estimates/varpi"), [m["estimates"]["varpi"] for m in msgs["/adaptation"]]
+    # Estimates are shown relative to their true values: varpi(0) = m22 m33 / (M L) - M L of the model.
+    from wipmj import model
+
+    p = model.extract_params(model.load_model())
+    varpi_true = p.m22 * p.m33 / p.m23 - p.m23
+    np.testing.assert_allclose(
+        series("/plots/estimates/varpi"),
+        [m["estimates"]["varpi"] / varpi_true for m in msgs["/adaptation"]],
+        rtol=1e-12,
     )
     assert any(c.entity_path == "/world/robot/wheel_left" for c in chunks)
 

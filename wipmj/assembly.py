@@ -11,6 +11,13 @@ from pathlib import Path
 from wipmj import catalog, plants
 
 
+def true_estimates(ctrl) -> list[float | None]:
+    """What each declared state of the controller estimates (upright), None where nothing is (a filter)."""
+    inner = getattr(ctrl, "inner", ctrl)
+    truth = [float(v) for v in getattr(inner, "true_state", [])]
+    return truth + [None] * (len(ctrl.state_names) - len(truth))
+
+
 def build(plant_name: str, model_path, controller_name: str, scenario, overrides: dict | None = None):
     """(plant, controller) for one episode: the plant from the MJCF (with the scenario's obstacle),
     the controller from the robot's parameters and the scenario's [controller] table (+ overrides)."""
@@ -51,6 +58,7 @@ def episode_sinks(
                 shapes=shapes,
                 wheel_offsets=offsets,
                 estimate_names=ctrl.state_names,
+                true_estimates=true_estimates(ctrl),
                 meta=meta,
                 log_every=every,
             )
@@ -61,5 +69,5 @@ def episode_sinks(
         rec = rerun_view.open_stream(
             f"wipmj/{sc.name}", rrd=str(rrd_path) if rrd_path else None, spawn=spawn, connect=connect
         )
-        sinks.append(rerun_view.RerunSink(rec, shapes, offsets, ctrl.state_names, plant.dt))
+        sinks.append(rerun_view.RerunSink(rec, shapes, offsets, ctrl.state_names, plant.dt, true_estimates(ctrl)))
     return sinks

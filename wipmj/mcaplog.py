@@ -133,6 +133,7 @@ class McapRecorder:
         wheel_offsets,
         estimate_names,
         meta: dict,
+        true_estimates=None,
         log_every: int = 1,
     ):
         self.path = Path(path)
@@ -162,6 +163,7 @@ class McapRecorder:
             "dt_s": repr(dt),
             "log_every": str(self.log_every),
             "estimate_names": json.dumps(self.estimate_names),
+            "true_estimates": json.dumps(list(true_estimates or [])),
             **{k: str(v) for k, v in meta.items()},
         }
         self._writer.add_metadata("wipmj", self.meta)
@@ -381,4 +383,5 @@ def _arrays_from_log(log: LogData) -> dict:
         "estimates": np.array([[m["estimates"][k] for k in names] for m in ada]).reshape(n, len(names)),
         "lyapunov": np.array([m["lyapunov"] for m in ada]),
         "estimate_names": names,
+        "true_estimates": json.loads(log.meta.get("true_estimates", "[]")),  # older logs: none
     }

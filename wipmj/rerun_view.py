@@ -22,7 +22,7 @@ PANELS = {
     "plots/velocity": "forward velocity v [m/s]",
     "plots/displacement": "displacement s [m]",
     "plots/wheel_torque": "wheel torques [N m]",
-    "plots/estimates": "parameter estimates",
+    "plots/estimates": "parameter estimates / true value (upright)",
     "plots/heading": "heading theta [rad]",
     "plots/heading_error": "heading error [rad]",
 }
@@ -31,13 +31,24 @@ PANELS = {
 def blueprint() -> rrb.Blueprint:
     """3D view on the left (showing everything up to the time cursor, so the path grows with time),
     the paper-style plots on the right."""
-    plots = [rrb.TimeSeriesView(origin=path, name=title) for path, title in PANELS.items()]
+    # Legends where the data is not: the transients open at the left (tilt, rates, torques from their
+    # initial values), the heading ramps up from the bottom left; so top right, and top left for heading.
+    corner = {"plots/heading": rrb.Corner2D.LeftTop}
+    plots = [
+        rrb.TimeSeriesView(origin=path, name=title, plot_legend=corner.get(path, rrb.Corner2D.RightTop))
+        for path, title in PANELS.items()
+    ]
     so_far = rr.VisibleTimeRange(
         TIMELINE, start=rr.TimeRangeBoundary.infinite(), end=rr.TimeRangeBoundary.cursor_relative()
     )
     return rrb.Blueprint(
         rrb.Horizontal(
-            rrb.Spatial3DView(origin="world", name="robot", time_ranges=so_far),
+            rrb.Spatial3DView(
+                origin="world",
+                name="robot",
+                time_ranges=so_far,
+                eye_controls=rrb.EyeControls3D(tracking_entity="world/robot"),  # the camera follows the robot
+            ),
             rrb.Grid(*plots, grid_columns=2),
             column_shares=[2, 3],
         ),
@@ -91,24 +102,27 @@ def log_series(rec: rr.RecordingStream, a: dict, wheel_offsets) -> None:
     def scalars(path, values):
         rec.send_columns(path, indexes=times, columns=rr.Scalars.columns(scalars=np.asarray(values, dtype=float)))
 
-    truth, est, ref = a["truth"], a["estimate"], a["reference"]
-    scalars("plots/tilt/truth", np.degrees(truth[:, 2]))
+    state, est, ref = a["truth"], a["estimate"], a["reference"]
+    scalars("plots/tilt/truth", np.degrees(state[:, 2]))
     scalars("plots/tilt/estimate", np.degrees(est[:, 2]))
     scalars("plots/tilt/reference", np.degrees(ref[:, 3]))
-    scalars("plots/tilt_rate/truth", np.degrees(truth[:, 5]))
+    scalars("plots/tilt_rate/truth", np.degrees(state[:, 5]))
     scalars("plots/tilt_rate/estimate", np.degrees(est[:, 5]))
-    scalars("plots/velocity/truth", truth[:, 4])
+    scalars("plots/velocity/truth", state[:, 4])
     scalars("plots/velocity/estimate", est[:, 4])
-    scalars("plots/displacement/truth", truth[:, 1])
+    scalars("plots/displacement/truth", state[:, 1])
     scalars("plots/displacement/estimate", est[:, 1])
     scalars("plots/wheel_torque/left", a["tau_wheels"][:, 0])
     scalars("plots/wheel_torque/right", a["tau_wheels"][:, 1])
+    truth = list(a.get("true_estimates") or [])
     for i, name in enumerate(a["estimate_names"]):
-        scalars(f"plots/estimates/{name}", a["estimates"][:, i])
-    scalars("plots/heading/truth", truth[:, 0])
+        true = truth[i] if i < len(truth) else None
+        scale = true if true else 1.0  # relative to the true value where one is known (1 = exact)
+        scalars(f"plots/estimates/{name}", a["estimates"][:, i] / scale)
+    scalars("plots/heading/truth", state[:, 0])
     scalars("plots/heading/reference", ref[:, 0])
     scalars("plots/heading/estimate", est[:, 0])
-    scalars("plots/heading_error/error", truth[:, 0] - ref[:, 0])
+    scalars("plots/heading_error/error", state[:, 0] - ref[:, 0])
 
     q = a["qpos"]
     rec.send_columns(
@@ -151,9 +165,10 @@ class RerunError(ValueError):
 class RerunSink:
     """Runner sink streaming blocks of an episode to Rerun as they are simulated."""
 
-    def __init__(self, rec: rr.RecordingStream, shapes, wheel_offsets, estimate_names, dt: float):
+    def __init__(self, rec: rr.RecordingStream, shapes, wheel_offsets, estimate_names, dt: float, truth=None):
         self.rec, self.wheel_offsets, self.dt = rec, wheel_offsets, dt
         self.names = list(estimate_names)
+        self.truth = list(truth or [])
         log_static(rec, shapes)
 
     def block(self, rec_arrays: dict, start: int, stop: int) -> None:
@@ -161,6 +176,7 @@ class RerunSink:
         a = {k: v[start:stop] for k, v in rec_arrays.items()}
         a["t"] = np.arange(start, stop) * self.dt
         a["estimate_names"] = self.names
+        a["true_estimates"] = self.truth
         log_series(self.rec, a, self.wheel_offsets)
 
     def close(self, summary=None) -> None:
