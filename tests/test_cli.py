@@ -64,12 +64,23 @@ def test_not_converging_exits_1(tmp_path):
         (["model-check", "--states", "0"], "--states 0"),
         (["run", "paper", "--rrd", "x.rrd", "--rerun"], "choose one Rerun output"),
         (["bench", "--seconds", "nan"], "--seconds nan"),
+        (["run", "paper", "--duration", "1e-9"], "shorter than one physics step; expected >= 0.001 s"),
+        (["run", "paper", "--log-rate", "5000"], "above the physics rate; expected <= 1000 Hz"),
+        (["validate", "--suite", "paper", "--duration", "1e-9", "--out", "/tmp/wipmj-never"], "expected >= 0.001 s"),
+        (["validate", "--suite", "claims", "--log-rate", "2000", "--out", "/tmp/wipmj-never"], "expected <= 1000 Hz"),
     ],
 )
 def test_bad_input_is_one_line_and_exit_2(args, fragment, capsys):
     assert main(args) == 2
     err = capsys.readouterr().err.strip()
     assert fragment in err and len(err.splitlines()) == 1
+
+
+def test_a_control_rate_above_the_physics_rate_is_refused(tmp_path, capsys):
+    path = tmp_path / "fast.toml"
+    path.write_text("duration_s = 1.0\n[run]\ncontrol_rate_hz = 5000\n")
+    assert main(["run", str(path)]) == 2
+    assert "control_rate_hz = 5000: above the physics rate; expected <= 1000 Hz" in capsys.readouterr().err
 
 
 def test_bad_scenario_file_exit_2(tmp_path, capsys):

@@ -190,6 +190,7 @@ def run(
         raise ValueError(f"engine {engine!r}: expected one of {', '.join(ENGINES)}")
     robot = robot or load_robot()
     the_plant = plants.make_plant(plant, robot.path, sc)
+    assembly.check_rates(sc, the_plant.dt, log_rate_hz)
     ctrl = make_controller(controller, Robot(robot.path, the_plant.params), sc)
     sinks = assembly.episode_sinks(robot.path, the_plant, ctrl, sc, mcap, log_rate_hz, rrd)
     ep = run_episode(the_plant, ctrl, sc, sinks=sinks, engine=engine)

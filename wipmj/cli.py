@@ -75,6 +75,7 @@ def cmd_run(args) -> int:
     from wipmj.runner import run_episode
 
     plant, ctrl = assembly.build(args.plant, args.model, args.controller, sc)
+    assembly.check_rates(sc, plant.dt, args.log_rate)
     sinks = episode_sinks(
         args.model, plant, ctrl, sc, mcap_path, args.log_rate, rrd_path, args.rerun, args.rerun_connect
     )
@@ -201,10 +202,14 @@ def _report_dir(args, remedy: str) -> tuple[Path, Path | None]:
     if out.exists() and not out.is_dir():
         raise UsageError(f"--out {str(out)!r} is not a directory")
     json_path = _writable(args.json, "--json")
-    if args.model:
-        from wipmj import model
+    from wipmj import model
 
-        model.load_model(args.model)  # fail on a bad model before any work
+    dt = model.load_model(args.model).opt.timestep  # fail on a bad model before any work
+    if args.duration is not None and args.duration < dt:
+        raise UsageError(f"--duration {args.duration:g}: shorter than one physics step; expected >= {dt:g} s")
+    log_rate = getattr(args, "log_rate", None)
+    if log_rate is not None and log_rate > 1.0 / dt * (1 + 1e-9):
+        raise UsageError(f"--log-rate {log_rate:g}: above the physics rate; expected <= {1.0 / dt:g} Hz")
     out.mkdir(parents=True, exist_ok=True)
     if not os.access(out, os.W_OK):
         raise UsageError(f"--out {str(out)!r} is not writable")
