@@ -11,6 +11,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from wipmj import claims  # noqa: E402
+from wipmj.output import writing  # noqa: E402
 from wipmj.plants import PLANTS  # noqa: E402
 
 COLORS = {"mujoco": "tab:blue", "full": "tab:orange", "paper": "tab:green"}
@@ -18,7 +19,8 @@ COLORS = {"mujoco": "tab:blue", "full": "tab:orange", "paper": "tab:green"}
 
 def _save(fig, path: Path) -> str:
     fig.tight_layout()
-    fig.savefig(path, dpi=80)
+    with writing(path):
+        fig.savefig(path, dpi=80)
     plt.close(fig)
     return path.name
 

@@ -679,6 +679,7 @@ def main(argv: list[str] | None = None) -> int:
     from wipmj.engine import EngineError
     from wipmj.mcaplog import LogError
     from wipmj.model import ModelError
+    from wipmj.output import OutputError
     from wipmj.rerun_view import RerunError
     from wipmj.scenario import ScenarioError
     from wipmj.sweep import SweepError
@@ -698,6 +699,7 @@ def main(argv: list[str] | None = None) -> int:
         RerunError,
         ClaimsError,
         EngineError,
+        OutputError,
     ) as exc:
         print(f"wipmj {args.command}: error: {exc}", file=sys.stderr)
         return EXIT_USAGE

@@ -21,6 +21,7 @@ from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, IndexType, Writer
 
 import wipmj
+from wipmj.output import writing
 
 MAGIC = b"\x89MCAP0\r\n"
 # One chunk per runner block (BLOCK_S = 0.25 s of simulated time): block() ends the chunk, so a
@@ -141,6 +142,10 @@ class McapRecorder:
         self.log_every = max(1, int(log_every))
         self.estimate_names = list(estimate_names)
         self.wheel_offsets = wheel_offsets
+        with writing(self.path):
+            self._start(scenario_text, model_xml, shapes, meta, true_estimates)
+
+    def _start(self, scenario_text, model_xml, shapes, meta, true_estimates) -> None:
         self._file = open(self.path, "wb")
         self._writer = Writer(self._file, chunk_size=CHUNK_BYTES, compression=CompressionType.ZSTD, index_types=INDEXES)
         self._writer.start(profile="", library=LIBRARY)
@@ -160,7 +165,7 @@ class McapRecorder:
             "mujoco": mujoco.__version__,
             "python": platform.python_version(),
             "git_commit": git_commit(),
-            "dt_s": repr(dt),
+            "dt_s": repr(self.dt),
             "log_every": str(self.log_every),
             "estimate_names": json.dumps(self.estimate_names),
             "true_estimates": json.dumps(list(true_estimates or [])),
@@ -222,7 +227,12 @@ class McapRecorder:
         )
 
     def block(self, rec: dict, start: int, stop: int) -> None:
-        """Encode rows [start, stop) of the runner's arrays (every log_every-th step)."""
+        """Encode rows [start, stop) of the runner's arrays (every log_every-th step); a failed write
+        (disk full) is an OutputError naming the file, which stays readable up to its last chunk."""
+        with writing(self.path):
+            self._block(rec, start, stop)
+
+    def _block(self, rec: dict, start: int, stop: int) -> None:
         first = start + (-start) % self.log_every
         rows = range(first, stop, self.log_every)
         if not rows:
@@ -277,10 +287,11 @@ class McapRecorder:
 
     def close(self, summary: dict | None = None) -> None:
         """Write the run's summary metrics as metadata and finish the file."""
-        if summary is not None:
-            self._writer.add_metadata("summary", {"json": json.dumps(summary, default=str)})
-        self._writer.finish()
-        self._file.close()
+        with writing(self.path):
+            if summary is not None:
+                self._writer.add_metadata("summary", {"json": json.dumps(summary, default=str)})
+            self._writer.finish()
+            self._file.close()
 
 
 @dataclasses.dataclass

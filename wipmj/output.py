@@ -10,6 +10,26 @@ from pathlib import Path
 import numpy as np
 
 
+class OutputError(ValueError):
+    """A result file that cannot be written (disk full, no permission, read-only): one line, exit 2."""
+
+
+class writing:
+    """Context manager: an OSError while writing `path` becomes an OutputError naming the file."""
+
+    def __init__(self, path):
+        self.path = path
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, kind, exc, tb):
+        if isinstance(exc, OSError) and not isinstance(exc, OutputError):
+            reason = exc.strerror or str(exc) or type(exc).__name__
+            raise OutputError(f"cannot write {self.path}: {reason} (errno {exc.errno})") from None
+        return False
+
+
 def _json_default(o):
     if isinstance(o, np.bool_ | np.integer | np.floating):
         return o.item()
@@ -20,15 +40,17 @@ def write_json(path: Path, data: dict) -> None:
     """Atomic JSON write (temp file, then rename); non-finite floats become null."""
     tmp = path.with_name(path.name + ".tmp")
     text = json.dumps(_finite(data), indent=2, default=_json_default)
-    tmp.write_text(text + "\n", encoding="utf-8")
-    os.replace(tmp, path)
+    with writing(path):
+        tmp.write_text(text + "\n", encoding="utf-8")
+        os.replace(tmp, path)
 
 
 def write_text(path: Path, text: str) -> None:
     """Atomic text write (temp file, then rename)."""
     tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(text, encoding="utf-8")
-    os.replace(tmp, path)
+    with writing(path):
+        tmp.write_text(text, encoding="utf-8")
+        os.replace(tmp, path)
 
 
 def _finite(o):

@@ -11,6 +11,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from wipmj.output import writing  # noqa: E402
 from wipmj.runner import Episode  # noqa: E402
 
 
@@ -61,7 +62,8 @@ def plot_episodes(episodes: list[Episode], labels: list[str], path: str | Path, 
         ax.set_xlabel("time [s]")
     fig.suptitle(title or "Fig. 2 (tilt, rate, velocity, displacement) and Fig. 3 (inputs, estimates) layout")
     fig.tight_layout()
-    fig.savefig(path, dpi=90)
+    with writing(path):
+        fig.savefig(path, dpi=90)
     plt.close(fig)
 
 
@@ -86,5 +88,6 @@ def plot_gaps(report: dict, path: str | Path) -> None:
     axes[0].legend(fontsize=8)
     fig.suptitle(f"analytic model vs contact physics, suite '{report['suite']}'")
     fig.tight_layout()
-    fig.savefig(path, dpi=90)
+    with writing(path):
+        fig.savefig(path, dpi=90)
     plt.close(fig)

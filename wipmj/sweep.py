@@ -22,6 +22,7 @@ import numpy as np
 import scipy.stats
 
 from wipmj import batch
+from wipmj.output import writing
 from wipmj.progress import bar as progress_bar
 
 COLUMNS = [
@@ -198,7 +199,7 @@ def run_sweep(
     executor, client = make_executor(executor_spec, jobs)
     shown = progress_bar(len(todo), f"sweep {scenario_name}", enabled=progress is not None and progress is not False)
     try:
-        with shown, open(csv_path, "w" if new_file else "a", newline="") as f:
+        with shown, writing(csv_path), open(csv_path, "w" if new_file else "a", newline="") as f:
             writer = csv.DictWriter(f, fieldnames=COLUMNS)
             if new_file:
                 writer.writeheader()
@@ -266,7 +267,8 @@ def robustness_map(csv_path: Path, varied: list[str], path: Path) -> None:
     ax.grid(alpha=0.3)
     ax.set_title("robustness map (success: converged by 5 s and stays)")
     fig.tight_layout()
-    fig.savefig(path, dpi=90)
+    with writing(path):
+        fig.savefig(path, dpi=90)
     plt.close(fig)
 
 
