@@ -2,6 +2,7 @@
 
 import csv
 import json
+from pathlib import Path
 
 import pytest
 
@@ -142,3 +143,37 @@ def test_dask_cluster_gives_the_local_results(tmp_path):
         )
     assert remote["n_episodes"] == local["n_episodes"] == 6
     assert strip(rows(tmp_path / "dask" / "episodes.csv")) == strip(rows(tmp_path / "local" / "episodes.csv"))
+
+
+def _dies_once(task):
+    """run_chunk, but the worker process running chunk 1 dies the first time (as under the OOM killer)."""
+    import os
+
+    marker = Path(os.environ["WIPMJ_TEST_MARKER"])
+    if task["chunk"] == 1 and not marker.exists():
+        marker.write_text("died")
+        os._exit(9)
+    return _real_run_chunk(task)
+
+
+_real_run_chunk = sweep.run_chunk
+
+
+def test_a_lost_worker_is_survived_and_every_episode_is_written_once(tmp_path, monkeypatch, capsys):
+    params = sweep.design(dict([sweep.parse_spec("alpha0_deg=uniform:0,25")]), 6, seed=3)
+    undisturbed = sweep.run_sweep(
+        "short", SHORT, "backstepping", params, tmp_path / "a", None, "local", 2, 2, progress=None
+    )
+    monkeypatch.setenv("WIPMJ_TEST_MARKER", str(tmp_path / "died"))
+    monkeypatch.setattr(sweep, "run_chunk", _dies_once)  # the pool forks: workers see the patched function
+    disturbed = sweep.run_sweep(
+        "short", SHORT, "backstepping", params, tmp_path / "b", None, "local", 2, 2, progress=None
+    )
+    assert (tmp_path / "died").exists()  # a worker really died
+    assert "a worker process died; running" in capsys.readouterr().err
+    rows = {}
+    for name in ("a", "b"):
+        with open(tmp_path / name / "episodes.csv") as f:
+            rows[name] = sorted((r["index"], r["t_converge_s"], r["max_abs_tilt_deg"]) for r in csv.DictReader(f))
+    assert [r[0] for r in rows["b"]] == [str(i) for i in range(6)]  # every episode exactly once
+    assert rows["a"] == rows["b"] and disturbed["success_rate"] == undisturbed["success_rate"]

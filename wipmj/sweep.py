@@ -118,6 +118,9 @@ def run_chunk(task: dict) -> dict:
     return {"chunk": task["chunk"], "indices": task["indices"], "params": task["params"], "summaries": summaries}
 
 
+MAX_RETRIES = 3  # fresh pools after a worker died, before the sweep gives up (finished chunks are kept)
+
+
 def make_executor(spec: str, jobs: int):
     """'local' -> a process pool of `jobs`; 'dask://HOST:PORT' -> that cluster's executor."""
     if spec == "local":
@@ -203,13 +206,36 @@ def run_sweep(
             writer = csv.DictWriter(f, fieldnames=COLUMNS)
             if new_file:
                 writer.writeheader()
-            futures = [executor.submit(run_chunk, t) for t in tasks]
-            for fut in concurrent.futures.as_completed(futures):
-                rows = _rows(fut.result())
-                writer.writerows(rows)
-                f.flush()
-                os.fsync(f.fileno())
-                shown.update(len(rows))
+            pending, attempt = list(tasks), 0
+            while pending:
+                futures = {executor.submit(run_chunk, t): t for t in pending}
+                lost = []
+                for fut in concurrent.futures.as_completed(futures):
+                    try:
+                        result = fut.result()
+                    except concurrent.futures.process.BrokenProcessPool:
+                        lost.append(futures[fut])  # its worker died (OOM killer, kill): run it again
+                        continue
+                    rows = _rows(result)
+                    writer.writerows(rows)
+                    f.flush()
+                    os.fsync(f.fileno())
+                    shown.update(len(rows))
+                pending = sorted(lost, key=lambda t: t["chunk"])
+                if pending:
+                    attempt += 1
+                    if attempt > MAX_RETRIES:
+                        raise SweepError(
+                            f"a worker died {attempt} times; {len(pending)} chunks unfinished "
+                            f"(finished episodes are in {csv_path}: --resume continues)"
+                        )
+                    print(
+                        f"wipmj sweep: a worker process died; running {len(pending)} unfinished chunks again on a "
+                        f"fresh pool (retry {attempt}/{MAX_RETRIES})",
+                        file=sys.stderr,
+                    )
+                    executor.shutdown(wait=False, cancel_futures=True)
+                    executor, client = make_executor(executor_spec, jobs)
     finally:
         executor.shutdown(wait=True, cancel_futures=True) if client is None else client.close()
     return summarize(csv_path, time.time() - start, len(done))
