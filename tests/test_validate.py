@@ -142,3 +142,30 @@ def test_default_suite_findings(tmp_path):
     assert failed == {"low-friction/lqr", "paper/backstepping-fixed"}
     fixed = next(c for c in report["cases"] if c["name"] == "paper/backstepping-fixed")
     assert [k["name"] for k in fixed["checks"] if not k["passed"]] == [f"{p}: within motor limit" for p in PLANTS]
+
+
+def _run_one_dies_once(task):
+    """validate.run_one, but the worker running the paper-plant episode dies the first time."""
+    import os
+    from pathlib import Path
+
+    marker = Path(os.environ["WIPMJ_TEST_MARKER"])
+    if task["plant"] == "paper" and not marker.exists():
+        marker.write_text("died")
+        os._exit(9)
+    return _real_run_one(task)
+
+
+_real_run_one = validate.run_one
+
+
+def test_validate_survives_a_lost_worker(tmp_path, monkeypatch, capsys):
+    monkeypatch.setenv("WIPMJ_TEST_MARKER", str(tmp_path / "died"))
+    monkeypatch.setattr(validate, "run_one", _run_one_dies_once)  # the pool forks: workers see it
+    report = validate.run_suite(
+        "paper", tmp_path / "v", None, jobs=2, cases=["paper/backstepping"], duration_s=2.0, progress=None
+    )
+    assert (tmp_path / "died").exists() and "a worker process died" in capsys.readouterr().err
+    case = report["cases"][0]
+    assert case["error"] is None and set(case["plants"]) == {"mujoco", "full", "paper"}
+    assert case["plants"]["paper"]["status"] == "ok"

@@ -683,6 +683,7 @@ def main(argv: list[str] | None = None) -> int:
     from wipmj.rerun_view import RerunError
     from wipmj.scenario import ScenarioError
     from wipmj.sweep import SweepError
+    from wipmj.validate import ValidateError
 
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -700,6 +701,7 @@ def main(argv: list[str] | None = None) -> int:
         ClaimsError,
         EngineError,
         OutputError,
+        ValidateError,
     ) as exc:
         print(f"wipmj {args.command}: error: {exc}", file=sys.stderr)
         return EXIT_USAGE

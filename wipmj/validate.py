@@ -60,6 +60,11 @@ FULL_GAP_LIMITS = {
     "rms_tau_r_nm": 0.02,
 }
 SETTLE_WINDOW_S = 2.0
+MAX_RETRIES = 3  # fresh pools after a worker died, before validate gives up (finished episodes are saved)
+
+
+class ValidateError(ValueError):
+    """A suite that could not be completed (workers kept dying)."""
 
 
 @dataclasses.dataclass
@@ -315,15 +320,33 @@ def run_suite(
             }
     start = time.time()
     shown = bar(len(todo), f"validate {suite}", enabled=progress is not None and progress is not False)
-    with shown, concurrent.futures.ProcessPoolExecutor(max_workers=jobs) as pool:
-        futures = [pool.submit(run_one, t) for t in todo]
-        for fut in concurrent.futures.as_completed(futures):
-            r = fut.result()
-            t = r["task"]
-            results[(t["scenario"], t["controller"], t["plant"])] = r
-            state = r["error"] and "ERROR" or r["summary"]["status"]
-            shown.set_postfix_str(f"{t['scenario']}/{t['controller']} on {t['plant']}: {state}")
-            shown.update(1)
+    pending, attempt = list(todo), 0
+    with shown:
+        while pending:
+            lost = []
+            with concurrent.futures.ProcessPoolExecutor(max_workers=jobs) as pool:
+                futures = {pool.submit(run_one, t): t for t in pending}
+                for fut in concurrent.futures.as_completed(futures):
+                    try:
+                        r = fut.result()
+                    except concurrent.futures.process.BrokenProcessPool:
+                        lost.append(futures[fut])  # its worker died: run the episode again
+                        continue
+                    t = r["task"]
+                    results[(t["scenario"], t["controller"], t["plant"])] = r
+                    state = r["error"] and "ERROR" or r["summary"]["status"]
+                    shown.set_postfix_str(f"{t['scenario']}/{t['controller']} on {t['plant']}: {state}")
+                    shown.update(1)
+            pending = lost
+            if pending:
+                attempt += 1
+                if attempt > MAX_RETRIES:
+                    raise ValidateError(f"a worker died {attempt} times; {len(pending)} episodes unfinished (--resume)")
+                print(
+                    f"wipmj validate: a worker process died; running {len(pending)} unfinished episodes again on a "
+                    f"fresh pool (retry {attempt}/{MAX_RETRIES})",
+                    file=sys.stderr,
+                )
     report = build_report(suite, plan(suite, cases), results, model, time.time() - start)
     report["resumed_episodes"] = len(tasks) - len(todo)
     return report
