@@ -11,7 +11,7 @@ def run(plant_name, controller="backstepping", sc="paper", duration=None, model_
     sc = scenario.load(sc)
     if duration:
         sc = scenario.replace_duration(sc, duration)
-    plant = plants.make_plant(plant_name, model_path)
+    plant = plants.make_plant(plant_name, model_path, sc)  # with the scenario's obstacle, if any
     ctrl = catalog.make_controller(controller, plant.params, sc.controller)
     return run_episode(plant, ctrl, sc)
 
@@ -50,9 +50,23 @@ def test_a_fall_ends_the_episode_as_a_failure(tmp_path):
 
 
 @pytest.mark.parametrize("name", scenario.builtin_names())
-def test_each_builtin_scenario_runs(name):
-    ep = run("mujoco", sc=name, duration=6.0)
-    assert ep.n > 0 and ep.status in ("ok", "fell", "diverged")
+def test_each_builtin_scenario_ends_as_docs_faults_md_says(name):
+    # The paper's law survives every built-in scenario over its full length but a dead motor (docs/faults.md).
+    ep = run("mujoco", sc=name)
+    assert ep.status == ("fell" if name == "motor-dead" else "ok"), (name, ep.status, ep.t_end_s)
+    assert ep.t_end_s == pytest.approx(scenario.load(name).duration_s) or name == "motor-dead"
+
+
+def test_a_forward_push_first_speeds_the_robot_forward():
+    # Physics, not the code's own output: a forward force on the body raises its forward speed while it acts.
+    push = scenario.load("push")
+    k0, k1 = int(round(push.push["t_s"] / 1e-3)), int(round((push.push["t_s"] + push.push["duration_s"]) / 1e-3))
+    pushed = run("mujoco", sc="push", duration=push.push["t_s"] + 0.5)
+    calm = run("mujoco", sc="paper", duration=push.push["t_s"] + 0.5)
+    assert push.push["force_n"] > 0
+    gained = (pushed.truth[k1, 4] - pushed.truth[k0, 4]) - (calm.truth[k1, 4] - calm.truth[k0, 4])
+    # At least half of the impulse over the forward mass m22 = M + 2m + 2Ja/R^2 = 26 kg (the rest goes into the tilt).
+    assert gained > 0.5 * push.push["force_n"] * push.push["duration_s"] / 26.0
 
 
 def test_payload_changes_the_plant_mass_at_its_time():

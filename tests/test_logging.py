@@ -162,7 +162,7 @@ def test_unreachable_rerun_viewer_loses_nothing_else(tmp_path, capsys):
     code = main(
         ["run", "paper", "--duration", "0.2", "--rerun-connect", "rerun+http://127.0.0.1:9/proxy", "--json", str(js)]
     )
-    assert code in (0, 1) and js.exists()
+    assert code == 1 and js.exists()  # 0.2 s is shorter than the 1.55 s convergence: "not converged", exit 1
     assert "Rerun viewer unreachable" in capsys.readouterr().err
 
 

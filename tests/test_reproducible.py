@@ -17,7 +17,8 @@ def test_same_seed_same_results_and_payloads(tmp_path):
     for i in range(2):
         js, log = tmp_path / f"r{i}.json", tmp_path / f"r{i}.mcap"
         # noisy-sensors draws its noise from [run] seed: the run is random, and must still repeat exactly
-        assert main(["run", "noisy-sensors", "--duration", "2", "--json", str(js), "--mcap", str(log)]) in (0, 1)
+        # Converged at 1.57 s; the 0.1 deg pitch noise stays inside the 0.5 deg tolerance to the end: exit 0.
+        assert main(["run", "noisy-sensors", "--duration", "2", "--json", str(js), "--mcap", str(log)]) == 0
         runs.append((json.loads(js.read_text()), payloads(log)))
     assert runs[0][0] == runs[1][0]
     assert runs[0][1] == runs[1][1] and len(runs[0][1]) > 10_000

@@ -102,13 +102,15 @@ def test_a_crashing_case_is_reported_while_the_others_run(tmp_path, monkeypatch)
 def test_resume_reuses_finished_episodes(tmp_path):
     out = tmp_path / "v"
     args = ["validate", "--suite", "paper", "--duration", "2", "--jobs", "2", "--log-rate", "50", "--out", str(out)]
-    assert main(args) in (0, 1)
+    # Over 2 s the transient dominates the RMS gaps: our weighted law's full-model gap exceeds its
+    # 20 s limit (docs/validation.md, "--duration shortens the episode"), so a check fails: exit 1.
+    assert main(args) == 1
     first = json.loads((out / "report.json").read_text())
     saved = sorted((out / "episodes").glob("*.npz"))
     assert len(saved) == 6  # two cases (the paper's law and ours) on three plants
     (out / "report.json").unlink()  # as if killed before the report was written ...
     saved[0].unlink()  # ... with one episode unfinished
-    assert main([*args, "--resume"]) in (0, 1)
+    assert main([*args, "--resume"]) == 1  # the same verdict from the resumed episodes
     again = json.loads((out / "report.json").read_text())
     assert again["resumed_episodes"] == 5
     assert again["cases"][0]["plants"] == first["cases"][0]["plants"]
