@@ -94,9 +94,13 @@ def test_sweep_end_to_end(tmp_path, capsys):
     table = rows(out / "episodes.csv")
     assert [int(r["index"]) for r in table] == list(range(12))
     summary = json.loads((out / "summary.json").read_text())
-    assert summary["n_episodes"] == 12 and len(summary["success_rate_ci95"]) == 2
+    assert summary["n_episodes"] == 12
+    ok = sum(r["converged"] == "True" for r in table)
+    assert summary["success_rate"] == ok / 12  # the success rate is the share of converged episodes
+    assert summary["success_rate_ci95"] == list(sweep.wilson(ok, 12))
     assert (out / "robustness.png").stat().st_size > 5000
-    assert len(summary["worst_traces"]) == 1 and (out / "worst").glob("*.mcap")
+    traces = sorted((out / "worst").glob("*.mcap"))
+    assert len(summary["worst_traces"]) == 1 and len(traces) == 1 and traces[0].stat().st_size > 1000
     assert main(args) == 2  # an earlier sweep is not overwritten
 
 
