@@ -1,5 +1,0 @@
-import sys
-
-from wipmj.cli import main
-
-sys.exit(main())
