@@ -8,6 +8,7 @@ Reading uses the streaming reader, which recovers everything before a cut.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
 import platform
@@ -21,7 +22,7 @@ from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, IndexType, Writer
 
 import wipmj
-from wipmj.output import writing
+from wipmj.output import OutputError, writing
 
 MAGIC = b"\x89MCAP0\r\n"
 # One chunk per runner block (BLOCK_S = 0.25 s of simulated time): block() ends the chunk, so a
@@ -142,8 +143,24 @@ class McapRecorder:
         self.log_every = max(1, int(log_every))
         self.estimate_names = list(estimate_names)
         self.wheel_offsets = wheel_offsets
-        with writing(self.path):
+        self._file = None
+        with self._failing():
             self._start(scenario_text, model_xml, shapes, meta, true_estimates)
+
+    @contextlib.contextmanager
+    def _failing(self):
+        """A failed write (disk full) is an OutputError naming the file; the file is closed at once, so
+        nothing tries to flush its buffer again at exit (the bytes already written stay readable)."""
+        try:
+            with writing(self.path):
+                yield
+        except OutputError:
+            if self._file is not None:
+                try:
+                    self._file.close()
+                except OSError:
+                    pass
+            raise
 
     def _start(self, scenario_text, model_xml, shapes, meta, true_estimates) -> None:
         self._file = open(self.path, "wb")
@@ -229,7 +246,7 @@ class McapRecorder:
     def block(self, rec: dict, start: int, stop: int) -> None:
         """Encode rows [start, stop) of the runner's arrays (every log_every-th step); a failed write
         (disk full) is an OutputError naming the file, which stays readable up to its last chunk."""
-        with writing(self.path):
+        with self._failing():
             self._block(rec, start, stop)
 
     def _block(self, rec: dict, start: int, stop: int) -> None:
@@ -287,7 +304,9 @@ class McapRecorder:
 
     def close(self, summary: dict | None = None) -> None:
         """Write the run's summary metrics as metadata and finish the file."""
-        with writing(self.path):
+        if self._file.closed:  # an earlier write failed: the file is as complete as it will get
+            return
+        with self._failing():
             if summary is not None:
                 self._writer.add_metadata("summary", {"json": json.dumps(summary, default=str)})
             self._writer.finish()
