@@ -49,7 +49,12 @@ def linearise_forward_tilt(p: WipParams) -> tuple[np.ndarray, np.ndarray]:
 
 
 def make_controller(name: str, p: WipParams, overrides: dict | None = None):
-    """A controller by name; scenario [controller] overrides apply to the backstepping family."""
+    """A controller by name (or a plugin, FILE.py:NAME); scenario [controller] overrides apply to the
+    backstepping family, and are handed to a plugin."""
+    from wipmj import plugins
+
+    if plugins.is_plugin(name):
+        return plugins.load(name, p, overrides)
     if name not in DESCRIPTIONS:
         raise ValueError(f"unknown controller {name!r}; available: {', '.join(CONTROLLERS)}")
     if name == "lqr":

@@ -61,8 +61,11 @@ def cmd_run(args) -> int:
     plot_path = _writable(args.plot, "--plot")
     if args.plant not in plants.PLANTS:
         raise UsageError(f"unknown plant {args.plant!r}; available: {', '.join(plants.PLANTS)}")
-    if args.controller not in catalog.CONTROLLERS:
-        raise UsageError(f"unknown controller {args.controller!r}; available: {', '.join(catalog.CONTROLLERS)}")
+    if args.controller not in catalog.CONTROLLERS and ":" not in args.controller:
+        raise UsageError(
+            f"unknown controller {args.controller!r}; available: {', '.join(catalog.CONTROLLERS)} "
+            "or a plugin FILE.py:NAME"
+        )
     sc = scenario.load(args.scenario)
     _check_positive(args.duration, "--duration", "a number of seconds > 0")
     if args.duration is not None:
@@ -532,7 +535,7 @@ def _add_run(sub) -> None:
         "--controller",
         default="backstepping",
         metavar="NAME",
-        help="controller (default backstepping, the paper's law as printed); list below",
+        help="controller (default backstepping, the paper's law as printed); list below, or your own: FILE.py:NAME",
     )
     run.add_argument("--model", metavar="PATH", help="MJCF file (default: models/wip.xml)")
     run.add_argument("--duration", type=float, metavar="S", help="override the scenario duration [s]")
@@ -680,6 +683,7 @@ def main(argv: list[str] | None = None) -> int:
     from wipmj.mcaplog import LogError
     from wipmj.model import ModelError
     from wipmj.output import OutputError
+    from wipmj.plugins import PluginError
     from wipmj.rerun_view import RerunError
     from wipmj.scenario import ScenarioError
     from wipmj.sweep import SweepError
@@ -702,6 +706,7 @@ def main(argv: list[str] | None = None) -> int:
         EngineError,
         OutputError,
         ValidateError,
+        PluginError,
     ) as exc:
         print(f"wipmj {args.command}: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
