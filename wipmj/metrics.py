@@ -50,6 +50,7 @@ def summarize(ep: Episode) -> dict:
         "plant": ep.plant,
         "controller": ep.controller,
         "status": ep.status,
+        "error": ep.error or None,
         "fell": ep.status == "fell",
         "t_end_s": ep.t_end_s,
         "converged": t_c is not None and t_c <= CONVERGE_BY_S,
@@ -73,7 +74,8 @@ def format_summary(m: dict) -> str:
     t_c = m["t_converge_s"]
     lines = [
         f"{m['scenario']} on {m['plant']} with {m['controller']}: {m['status']}"
-        + (f" at t = {m['t_end_s']:.2f} s" if m["status"] != "ok" else ""),
+        + (f" at t = {m['t_end_s']:.2f} s" if m["status"] != "ok" else "")
+        + (f" ({m['error']})" if m.get("error") else ""),
         f"  converged (|alpha| < {TILT_TOL_DEG} deg and |theta - theta_d| < {HEADING_TOL_RAD} rad by "
         f"{CONVERGE_BY_S:.0f} s): {'yes' if m['converged'] else 'no'}"
         + (f", from t = {t_c:.2f} s" if t_c is not None else ""),

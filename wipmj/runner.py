@@ -42,11 +42,12 @@ class Episode:
     qpos: np.ndarray  # (n, 9) free joint (x, y, z, quat wxyz) and wheel angles (MuJoCo layout)
     qvel: np.ndarray  # (n, 8) free joint (world linear, body angular) and wheel rates
     estimate_names: tuple[str, ...]
-    status: str  # "ok", "fell", "diverged" or "interrupted" (Ctrl-C)
+    status: str  # "ok", "fell", "diverged", "interrupted" (Ctrl-C) or "error" (the controller raised)
     t_end_s: float  # when the episode stopped (duration, or the fall/divergence time)
     plant: str
     controller: str
     scenario: str
+    error: str = ""  # why a controller's exception ended the episode (status "error")
 
     @property
     def n(self) -> int:
@@ -110,13 +111,13 @@ def run_episode(plant: Plant, controller, scenario: Scenario, progress=None, sin
     run = _run_compiled if engine == "compiled" else _run_python
     interrupted = _catch_sigint()
     try:
-        status, stop, flushed, x = run(
+        status, stop, flushed, x, error = run(
             plant, controller, scenario, p, n, decimation, record_every, sensor_model, faults,
             buf, extra_buf, rec, sinks, block, progress, interrupted,
         )  # fmt: skip
     finally:
         interrupted.restore()
-    return _finish(plant, controller, scenario, rec, sinks, status, stop, flushed, x, dt)
+    return _finish(plant, controller, scenario, rec, sinks, status, stop, flushed, x, dt, error)
 
 
 def _choose_engine(controller, engine: str) -> str:
@@ -201,6 +202,7 @@ def _run_python(
     lyap = 0.0
     xs = x.tolist()
     step_dt = decimation * dt
+    error = ""
     for k in range(n):
         if interrupted:
             status, stop = "interrupted", k
@@ -230,8 +232,15 @@ def _run_python(
         zeta_hat, zeta_dot_hat = estimator.update(y)
         ref = reference(t)
         if k % decimation == 0:
-            out = controller.output(t, zeta_hat, zeta_dot_hat, ref, x)
-            tau_cmd, lyap = out.tau, out.lyapunov
+            try:
+                out = controller.output(t, zeta_hat, zeta_dot_hat, ref, x)
+                tau_cmd, lyap = (float(out.tau[0]), float(out.tau[1])), float(out.lyapunov)
+                if len(out.tau) != 2 or np.shape(out.x_dot) != np.shape(x):
+                    raise ValueError(f"output tau of {len(out.tau)} values, x_dot of shape {np.shape(out.x_dot)}")
+            except Exception as exc:  # a user's controller failed: the episode ends here, with the reason
+                status, stop = "error", k
+                error = f"{controller.name} at t = {t:.3f} s: {type(exc).__name__}: {exc}"
+                break
             if not math.isfinite(tau_cmd[0] + tau_cmd[1]):  # a diverging controller
                 status, stop = "diverged", k
                 break
@@ -279,7 +288,7 @@ def _run_python(
             flushed = k + 1
     if progress is not None:
         progress(n, n)
-    return status, stop, flushed, x
+    return status, stop, flushed, x, error
 
 
 def _run_compiled(
@@ -318,10 +327,10 @@ def _run_compiled(
             plant.params = model.extract_params(plant.model)
     elif payload_done:
         plant.scale_body_mass(scenario.payload["mass_factor"])
-    return status, stop, flushed, comp.x
+    return status, stop, flushed, comp.x, ""
 
 
-def _finish(plant, controller, scenario, rec, sinks, status, stop, flushed, x, dt) -> Episode:
+def _finish(plant, controller, scenario, rec, sinks, status, stop, flushed, x, dt, error="") -> Episode:
     """Last block to the sinks, and the Episode of the recorded arrays up to stop."""
     for sink in sinks:
         if stop > flushed:
@@ -338,4 +347,5 @@ def _finish(plant, controller, scenario, rec, sinks, status, stop, flushed, x, d
         plant=plant.name,
         controller=controller.name,
         scenario=scenario.name,
+        error=error,
     )
