@@ -95,11 +95,15 @@ def check_supported(scenario: Scenario, controller: str) -> None:
         raise BatchError(f"unknown controller {controller!r}; available: {', '.join(catalog.CONTROLLERS)}")
 
 
-def _one(scenario: Scenario, controller: str, base: mujoco.MjModel, v: Variant) -> dict:
+def variant_episode(base: mujoco.MjModel, scenario: Scenario, controller: str, v: Variant):
+    """(plant, controller, scenario) of one variant: its own model copy, gains and initial state."""
     plant = plants.MujocoPlant(variant_model(base, v, scenario.friction))
-    ctrl = make_variant_controller(controller, plant.params, scenario, v)
-    summary = metrics.summarize(run_episode(plant, ctrl, variant_scenario(scenario, v), engine="compiled"))
-    return summary
+    return plant, make_variant_controller(controller, plant.params, scenario, v), variant_scenario(scenario, v)
+
+
+def _one(scenario: Scenario, controller: str, base: mujoco.MjModel, v: Variant) -> dict:
+    plant, ctrl, sc = variant_episode(base, scenario, controller, v)
+    return metrics.summarize(run_episode(plant, ctrl, sc, engine="compiled"))
 
 
 def run_batch(

@@ -16,7 +16,7 @@ import mujoco
 import mujoco.batch
 import numpy as np
 
-from wipmj import assembly, batch, model, plants, rolling, scenario
+from wipmj import assembly, batch, model, rolling, scenario
 from wipmj.runner import run_episode
 
 
@@ -89,9 +89,7 @@ def _batch(n: int, seconds: float, nthread: int, replay: bool = False) -> float:
 
 
 def _episode_variant(sc, v):
-    plant = plants.MujocoPlant(batch.variant_model(model.load_model(), v, sc.friction))
-    ctrl = batch.make_variant_controller("backstepping", plant.params, sc, v)
-    vsc = batch.variant_scenario(sc, v)
+    plant, ctrl, vsc = batch.variant_episode(model.load_model(), sc, "backstepping", v)
     t0 = time.perf_counter()
     ep = run_episode(plant, ctrl, vsc)
     return ep.n / (time.perf_counter() - t0), ep, plant

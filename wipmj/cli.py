@@ -402,13 +402,10 @@ def cmd_sweep(args) -> int:
 
 def _trace_episode(sc, controller, model_path, params, path):
     """Re-run one sweep episode alone, recorded to MCAP (the batched run keeps no traces)."""
-    from wipmj import batch, model, plants
+    from wipmj import batch, model
     from wipmj.runner import run_episode
 
-    v = batch.Variant(**params)
-    plant = plants.MujocoPlant(batch.variant_model(model.load_model(model_path), v, sc.friction))
-    ctrl = batch.make_variant_controller(controller, plant.params, sc, v)
-    vsc = batch.variant_scenario(sc, v)
+    plant, ctrl, vsc = batch.variant_episode(model.load_model(model_path), sc, controller, batch.Variant(**params))
     sinks = episode_sinks(model_path, plant, ctrl, vsc, mcap_path=path, log_rate=100.0)
     ep = run_episode(plant, ctrl, vsc, sinks=sinks)
     from wipmj import metrics

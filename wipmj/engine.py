@@ -118,7 +118,7 @@ def _time_view(data: mujoco.MjData) -> np.ndarray:
 
 @numba.njit(cache=True, nogil=True)  # nogil: batch.run_batch runs episodes on threads
 def _block(
-    k0, k1, n, ip, fp, st, x, gains, x0, floor, inertia, true_state, lqr_k, lqr_p, y, held, normals, queue,
+    k0, k1, ip, fp, st, x, gains, x0, floor, inertia, true_state, lqr_k, lqr_p, y, held, normals, queue,
     buf, extra, madr, dadr, qpos, qvel, ctrl, sd, cols, xfrc, body_mass, body_inertia, cfrc, sim_time,
     ax, axy, prm, prm_after,
 ):  # fmt: skip
@@ -485,14 +485,14 @@ class Compiled:
             self.analytic = (plant._x, plant._xy, plant._prm, analytic.coefficients(after))
         self.ip, self.fp, self.st = ip, fp, st
 
-    def advance(self, k0: int, k1: int, n: int, buf: np.ndarray, extra: np.ndarray) -> tuple[int, int]:
+    def advance(self, k0: int, k1: int, buf: np.ndarray, extra: np.ndarray) -> tuple[int, int]:
         """Run steps k0 .. k1-1; (status code, stop step)."""
         if self.ip[I_IDEAL]:
             normals = np.zeros((1, 6))
         else:
             normals = self.sensor_model.rng.standard_normal((k1 - k0, 6))
         return _block(
-            k0, k1, n, self.ip, self.fp, self.st, self.x, self.gains, self.x0, self.floor, self.inertia,
+            k0, k1, self.ip, self.fp, self.st, self.x, self.gains, self.x0, self.floor, self.inertia,
             self.true_state, self.lqr_k, self.lqr_p, self.y, self.held, normals, self.queue, buf, extra,
             *self.mj, *self.analytic,
         )  # fmt: skip

@@ -103,10 +103,9 @@ def run_episode(plant: Plant, controller, scenario: Scenario, progress=None, sin
     plant.reset(scenario.zeta0, scenario.zeta_dot0)
     if scenario.friction is not None:
         plant.set_friction(scenario.friction)
-    x = controller.initial_state()
     # Sensors, contact forces and MuJoCo coordinates are only for logs: recorded on the steps a sink logs.
     record_every = math.gcd(*(getattr(s, "log_every", 1) for s in sinks)) if sinks else 0
-    buf, extra_buf, rec = _record_buffers(n, len(x), record_every)
+    buf, extra_buf, rec = _record_buffers(n, len(controller.state_names), record_every)
     block = max(1, int(round(BLOCK_S / dt)))
     run = _run_compiled if engine == "compiled" else _run_python
     interrupted = _catch_sigint()
@@ -306,7 +305,7 @@ def _run_compiled(
             status, stop = "interrupted", k
             break
         k1 = min(n, k + block)
-        code, at = comp.advance(k, k1, n, buf, extra_buf if record_every else _NO_EXTRAS)
+        code, at = comp.advance(k, k1, buf, extra_buf if record_every else _NO_EXTRAS)
         if code:
             status, stop = ("diverged", "fell")[code - 1], at
             break
