@@ -13,7 +13,10 @@ import rerun as rr
 from mcap.reader import make_reader
 from mcap.writer import Writer
 
+from google.protobuf.json_format import MessageToDict
+
 from tests.conftest import recorded_episode
+from tests.test_viewer_schemas import message_class
 from wipmj.cli import main
 
 
@@ -25,23 +28,30 @@ def logged(tmp_path_factory):
 
 
 def plain_messages(path):
+    """{topic: [message as a dict]}, attachments and schemas, read with mcap's seeking reader and
+    decoded by the official protobuf library from each channel's own schema."""
     with open(path, "rb") as f:
         reader = make_reader(f)
+        summary = reader.get_summary()
+        schemas = {c.topic: summary.schemas[c.schema_id] for c in summary.channels.values()}
+        classes = {topic: message_class(schema) for topic, schema in schemas.items()}
         out = {}
         for _, channel, message in reader.iter_messages():
-            out.setdefault(channel.topic, []).append(json.loads(message.data))
+            msg = classes[channel.topic].FromString(message.data)
+            out.setdefault(channel.topic, []).append(
+                MessageToDict(msg, preserving_proto_field_name=True, always_print_fields_with_no_presence=True)
+            )
         attachments = {a.name: a.data for a in reader.iter_attachments()}
-        schemas = {c.topic: reader.get_summary().schemas[c.schema_id] for c in reader.get_summary().channels.values()}
     return out, attachments, schemas
 
 
 def test_every_channel_has_one_message_per_step_with_the_episode_values(logged):
     ep, path = logged
     msgs, attachments, schemas = plain_messages(path)
-    for topic in ["/truth", "/estimate", "/reference", "/control", "/adaptation", "/sensors", "/contact"]:
+    for topic in ["/truth", "/estimate", "/reference", "/control", "/adaptation", "/sensors", "/contact", "/tf"]:
         assert len(msgs[topic]) == ep.n, topic
-        assert schemas[topic].encoding == "jsonschema"
-    assert len(msgs["/tf"]) == 3 * ep.n and schemas["/tf"].name == "foxglove.FrameTransform"
+        assert schemas[topic].encoding == "protobuf"
+    assert schemas["/tf"].name == "foxglove.FrameTransforms"
     truth = np.array([m["zeta"] + m["zeta_dot"] for m in msgs["/truth"]])
     np.testing.assert_array_equal(truth, ep.truth)
     np.testing.assert_array_equal(np.array([m["qpos"] for m in msgs["/truth"]]), ep.qpos)
@@ -52,8 +62,8 @@ def test_every_channel_has_one_message_per_step_with_the_episode_values(logged):
     np.testing.assert_array_equal(np.array([m["gyro"] for m in msgs["/sensors"]]), ep.sensors[:, 0:3])
     assert [m["t"] for m in msgs["/truth"]] == pytest.approx(ep.t.tolist())
     assert b"theta_rate_rad_s" in attachments["scenario.toml"] and b"<mujoco" in attachments["model.xml"]
-    body = [m for m in msgs["/tf"] if m["child_frame_id"] == "pendulum"]
-    assert body[-1]["translation"]["z"] == pytest.approx(ep.qpos[-1, 2])
+    body = [m["transforms"][0] for m in msgs["/tf"]]
+    assert body[-1]["child_frame_id"] == "pendulum" and body[-1]["translation"]["z"] == ep.qpos[-1, 2]
 
 
 def test_replay_rrd_scalars_equal_the_mcap_values(logged, tmp_path):
@@ -185,3 +195,19 @@ def test_live_recording_equals_its_replay_entity_by_entity(tmp_path):
         c.num_rows for c in rr.chunk.RrdReader(str(live)).stream().to_chunks() if c.entity_path == "/world/path"
     ]
     assert sum(path_rows) == 1 + 1000  # the static look, and one point per step on the timeline
+
+
+def test_a_log_of_the_old_json_format_still_replays(tmp_path, capsys):
+    # tests/data/wipmj-0.1-json.mcap: written by wipmj 0.1 (JSON channels, three FrameTransform
+    # messages per step): `wipmj run paper --duration 0.5 --log-rate 100 --mcap ...`.
+    old = Path(__file__).parent / "data" / "wipmj-0.1-json.mcap"
+    assert main(["inspect", str(old)]) == 0
+    out = capsys.readouterr().out
+    assert "log format 1" in out and "wipmj.Truth (json)" in out
+    assert main(["replay", str(old), "--rrd", str(tmp_path / "old.rrd")]) == 0
+    assert "replayed 50 samples (0.50 s)" in capsys.readouterr().out
+    from wipmj import mcaplog
+
+    a = mcaplog.arrays_from_log(mcaplog.read_log(old))
+    assert np.degrees(a["truth"][0, 2]) == pytest.approx(10.0)  # the paper's initial tilt, 10 deg
+    assert a["estimates"].shape == (50, len(a["estimate_names"])) == (50, 8)

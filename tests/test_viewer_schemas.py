@@ -1,48 +1,64 @@
-"""Logs open in Foxglove-family viewers: every embedded schema follows their parsers' rules
-(../shared/VIEWER-NOTES.md), and every message decodes against its schema, as a viewer reads it."""
+"""Logs open in Foxglove-family viewers: every channel is protobuf with a self-contained schema
+(a FileDescriptorSet, MCAP's protobuf profile), and every message decodes against its own schema
+with nothing left over, as a viewer reads it. The decoder here is the official protobuf library
+fed only what the file holds."""
 
-import json
-
-import jsonschema
+import numpy as np
 import pytest
+from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
+from google.protobuf.unknown_fields import UnknownFieldSet
 from mcap.reader import make_reader
 
 from tests.conftest import recorded_episode
 
 
-def viewer_problems(schema: dict, where: str = "$") -> list[str]:
-    """What Lichtblick's and Foxglove Studio 1.48's JSON-schema parsers reject or cannot type."""
-    problems = []
-    kind = schema.get("type")
-    if isinstance(kind, list):
-        problems.append(f"{where}: more than one type {kind}")
-    if kind == "object" and not schema.get("properties"):
-        problems.append(f"{where}: object without properties")
-    if kind == "array" and "items" not in schema:
-        problems.append(f"{where}: array without items")
-    for name, sub in schema.get("properties", {}).items():
-        problems += viewer_problems(sub, f"{where}.{name}")
-    if isinstance(schema.get("items"), dict):
-        problems += viewer_problems(schema["items"], f"{where}[]")
-    for alternative in schema.get("oneOf", []):
-        problems += viewer_problems(alternative, f"{where}|")
-    return problems
+def message_class(schema):
+    """What a viewer builds from a channel's schema record: every file of the set, no other source."""
+    fds = descriptor_pb2.FileDescriptorSet.FromString(schema.data)
+    pool = descriptor_pool.DescriptorPool()
+    pending = list(fds.file)
+    while pending:  # add each file after its dependencies; a missing one never resolves
+        ready = [f for f in pending if all(pool_has(pool, d) for d in f.dependency)]
+        assert ready, f"{schema.name}: dependencies missing from the schema: {[list(f.dependency) for f in pending]}"
+        for f in ready:
+            pool.Add(f)
+            pending.remove(f)
+    return message_factory.GetMessageClass(pool.FindMessageTypeByName(schema.name))
+
+
+def pool_has(pool, name):
+    try:
+        pool.FindFileByName(name)
+        return True
+    except KeyError:
+        return False
+
+
+def unknown(msg) -> int:
+    """Fields in the bytes that the schema does not name, at any depth."""
+    n = len(UnknownFieldSet(msg))
+    for fd, value in msg.ListFields():
+        if fd.message_type is not None:
+            n += sum(unknown(m) for m in value) if fd.is_repeated else unknown(value)
+    return n
 
 
 def read_as_a_viewer(path):
-    """{topic: (schema name, schema, [decoded messages])}, every message validated against its schema."""
+    """{topic: (schema name, message class, [decoded messages])}; every message decodes with no
+    unknown fields and re-encodes to the same bytes (canonical protobuf, as foxglove-sdk writes it)."""
     out = {}
     with open(path, "rb") as f:
         reader = make_reader(f)
         summary = reader.get_summary()
         for channel in summary.channels.values():
             schema = summary.schemas[channel.schema_id]
-            assert (schema.encoding, channel.message_encoding) == ("jsonschema", "json"), channel.topic
-            out[channel.topic] = (schema.name, json.loads(schema.data), [])
+            assert (schema.encoding, channel.message_encoding) == ("protobuf", "protobuf"), channel.topic
+            out[channel.topic] = (schema.name, message_class(schema), [])
         for _, channel, message in reader.iter_messages():
-            name, schema, messages = out[channel.topic]
-            decoded = json.loads(message.data)
-            jsonschema.validate(decoded, schema)
+            name, cls, messages = out[channel.topic]
+            decoded = cls.FromString(message.data)
+            assert unknown(decoded) == 0, channel.topic
+            assert decoded.SerializeToString(deterministic=True) == message.data, channel.topic
             messages.append(decoded)
     return out
 
@@ -52,23 +68,31 @@ def test_every_channel_of_a_log_is_what_a_viewer_accepts(tmp_path, plant_name):
     path = tmp_path / f"{plant_name}.mcap"
     ep = recorded_episode(path, plant_name=plant_name, duration=0.5, log_rate=100.0)
     channels = read_as_a_viewer(path)
-    for topic, (name, schema, messages) in channels.items():
-        assert viewer_problems(schema) == [], (topic, name)
-        assert messages, topic
-    # The official Foxglove types, with their official schemas.
-    assert channels["/tf"][0] == "foxglove.FrameTransform" and channels["/scene"][0] == "foxglove.SceneUpdate"
-    assert channels["/tf"][1]["properties"]["translation"]["properties"].keys() == {"x", "y", "z"}
+    assert all(messages for _, _, messages in channels.values())
+    # The official Foxglove types: one FrameTransforms per logged step, the scene once.
+    assert channels["/tf"][0] == "foxglove.FrameTransforms" and channels["/scene"][0] == "foxglove.SceneUpdate"
+    tf = channels["/tf"][2]
+    assert len(tf) == ep.n // 10 and len(channels["/scene"][2]) == 1
+    assert [t.child_frame_id for t in tf[-1].transforms] == ["pendulum", "wheel_left", "wheel_right"]
+    body = [m.transforms[0] for m in tf]
+    # FrameTransform stamps (what Foxglove plays transforms back by) are the simulated time.
+    stamps = np.array([b.timestamp.seconds + b.timestamp.nanos * 1e-9 for b in body])
+    np.testing.assert_allclose(stamps, np.arange(len(tf)) * 0.01, atol=1e-12)
+    assert all(0 <= b.timestamp.nanos < 1_000_000_000 for b in body)
+    np.testing.assert_array_equal(
+        [[b.translation.x, b.translation.y, b.translation.z] for b in body], ep.qpos[::10, :3]
+    )
+    np.testing.assert_array_equal(  # Foxglove's quaternion is (x, y, z, w); MuJoCo's is (w, x, y, z)
+        [[b.rotation.w, b.rotation.x, b.rotation.y, b.rotation.z] for b in body], ep.qpos[::10, 3:7]
+    )
     # The estimates carry their names, so a viewer can plot each one.
-    estimates = channels["/adaptation"][1]["properties"]["estimates"]["properties"]
-    assert list(estimates) == list(ep.estimate_names)
-    # Contact forces exist only where contact is modelled (no nulls on the analytic plants).
+    adaptation = channels["/adaptation"][2]
+    assert [f.name for f in adaptation[0].estimates.DESCRIPTOR.fields] == list(ep.estimate_names)
+    np.testing.assert_array_equal(
+        [[getattr(m.estimates, k) for k in ep.estimate_names] for m in adaptation], ep.estimates[::10]
+    )
+    # Contact forces exist only where contact is modelled.
     assert ("/contact" in channels) == (plant_name == "mujoco")
-
-
-def test_the_viewer_rules_catch_what_the_viewers_reject():
-    assert viewer_problems({"type": "object"}) == ["$: object without properties"]
-    assert viewer_problems({"type": "object", "properties": {"a": {"type": "array"}}}) == ["$.a: array without items"]
-    assert viewer_problems({"type": "object", "properties": {"a": {"type": ["number", "null"]}}})
 
 
 def test_validate_and_sweep_logs_too(tmp_path):
@@ -106,5 +130,5 @@ def test_validate_and_sweep_logs_too(tmp_path):
     logs = sorted((tmp_path / "v" / "logs").glob("*.mcap")) + sorted((tmp_path / "s" / "worst").glob("*.mcap"))
     assert len(logs) == 7  # 2 cases x 3 plants, and the worst sweep episode
     for path in logs:
-        for topic, (_, schema, messages) in read_as_a_viewer(path).items():
-            assert viewer_problems(schema) == [] and messages, (path.name, topic)
+        for topic, (_, _, messages) in read_as_a_viewer(path).items():
+            assert messages, (path.name, topic)

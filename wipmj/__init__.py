@@ -4,7 +4,7 @@ import hashlib
 import os
 from pathlib import Path
 
-__version__ = "0.1.0"
+__version__ = "0.2.0"
 # The modules whose functions the compiled engine compiles (wipmj/engine.py and what it calls).
 _COMPILED_SOURCES = ("engine", "analytic", "estimator", "faults", "mixer", "rolling", "sensors")
 

@@ -55,7 +55,7 @@ def episode_sinks(
     mj = model.load_model(xml_path)
     shapes, offsets = geometry.robot_shapes(mj), geometry.wheel_offsets(mj)
     if mcap_path:
-        from wipmj.mcaplog import McapRecorder
+        from wipmj.mcaplog import FoxgloveSink
 
         every = max(1, int(round(1.0 / (log_rate * plant.dt)))) if log_rate else 1
         meta = {
@@ -66,7 +66,7 @@ def episode_sinks(
             "model_path": str(xml_path),
         }
         sinks.append(
-            McapRecorder(
+            FoxgloveSink(
                 mcap_path,
                 dt=plant.dt,
                 scenario_text=sc.source_text,

@@ -162,12 +162,13 @@ def cmd_inspect(args) -> int:
     )
     print(
         f"  wipmj {m.get('wipmj')}, mujoco {m.get('mujoco')}, git {m.get('git_commit') or 'unknown'}, "
-        f"dt {m.get('dt_s')} s, logged every {m.get('log_every')} step(s)"
+        f"dt {m.get('dt_s')} s, logged every {m.get('log_every')} step(s), log format {log.format()}"
     )
     print(f"  duration {log.duration_s():.3f} s; attachments: {', '.join(sorted(log.attachments)) or 'none'}")
     print("  channels:")
     for topic, count in sorted(log.counts.items()):
-        print(f"    {topic:12s} {count:8d} messages")
+        name, encoding = log.schemas.get(topic, ("?", "?"))
+        print(f"    {topic:12s} {count:8d} messages  {name} ({encoding})")
     if log.summary:
         s = log.summary
         print(

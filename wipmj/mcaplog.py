@@ -1,94 +1,112 @@
-"""Episodes as self-contained MCAP files: JSON channels with JSON Schemas, the scenario and the
-MJCF as attachments, run metadata, and the body pose as foxglove.FrameTransform.
+"""Episodes as self-contained MCAP files, and the same channels live over Foxglove's WebSocket.
 
-Writing happens in blocks handed over by the runner (off the per-step path) into small
-chunks, so a run killed mid-way leaves a file readable up to its last complete chunk.
-Reading uses the streaming reader, which recovers everything before a cut.
+Every channel is protobuf: the robot's pose as the official foxglove.FrameTransforms and
+foxglove.SceneUpdate, our own channels (wipmj.Truth, ...) with schemas built from the field tables
+below, so a viewer decodes and plots every field by name. The scenario and the MJCF are attachments,
+the run's settings and summary are metadata. Messages are encoded a whole runner block at a time
+from the recorded arrays (wipmj/protowire.py) and written by foxglove-sdk's MCAP writer; the same
+foxglove Context serves a WebSocket server when streaming live (docs/logging.md).
+
+Each runner block (0.25 s of simulated time) ends a chunk, so a run killed mid-way leaves a file
+readable up to its last complete chunk. Reading uses mcap's streaming reader, which recovers
+everything before a cut, and decodes both protobuf and the JSON channels of older logs.
 """
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
 import json
 import platform
+import queue
+import re
 import subprocess
+import threading
 import time
 from pathlib import Path
 
 import numpy as np
-from mcap.records import Attachment, Channel, DataEnd, Footer, Message, Metadata
+from mcap.records import Attachment, Channel, DataEnd, Footer, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
-from mcap.writer import CompressionType, IndexType, Writer
 
 import wipmj
 from wipmj.output import OutputError, writing
+from wipmj.protowire import Encoder, Field, file_descriptor_set, message_class
 
 MAGIC = b"\x89MCAP0\r\n"
-# One chunk per runner block (BLOCK_S = 0.25 s of simulated time): block() ends the chunk, so a
-# SIGKILL loses at most the block in progress; the size limit only splits a block that is larger.
-CHUNK_BYTES = 8 * 1024 * 1024
-LIBRARY = f"wipmj/{wipmj.__version__}"
-
-
-# Message indexes stay: Foxglove's indexed reader (@mcap/core ChunkCursor) refuses chunks without them.
-# They are ~16 bytes per message, ~21 % of a log of small messages (scripts/mcap_layout.py).
-INDEXES = IndexType.ALL
+CHUNK_BYTES = 8 * 1024 * 1024  # a block is one chunk (block() flushes); the limit only splits a larger block
+QUEUE = 2  # blocks handed to the writer thread and not yet written
+FORMAT = "2"  # 1: JSON channels, one foxglove.FrameTransform per frame (wipmj 0.1); 2: protobuf
 
 
 class LogError(ValueError):
     """A file that is not a readable wipmj MCAP log."""
 
 
-def _arr(n: int | None = None) -> dict:
-    item = {"type": "number"}
-    return {"type": "array", "items": item, **({"minItems": n, "maxItems": n} if n else {})}
+def _doubles(name: str, number: int) -> Field:
+    return Field(name, number, "doubles")
 
 
-_NUM = {"type": "number"}
-_TIME = {"t": {"type": "number", "description": "simulation time [s]"}}
-# topic -> (schema name, properties); units are in the descriptions of docs/logging.md.
-TOPICS: dict[str, tuple[str, dict]] = {
-    "/truth": ("wipmj.Truth", {**_TIME, "zeta": _arr(3), "zeta_dot": _arr(3), "qpos": _arr(9), "qvel": _arr(8)}),
-    "/estimate": ("wipmj.Estimate", {**_TIME, "zeta": _arr(3), "zeta_dot": _arr(3), "error": _arr(6)}),
-    "/reference": ("wipmj.Reference", {**_TIME, "theta_d": _arr(3), "alpha_d": _arr(3)}),
+_T = Field("t", 1, "double")  # simulation time [s]; units of every field: docs/logging.md
+# Our channels: topic -> (message name in package wipmj, fields). /adaptation's fields depend on
+# the controller (one named field per estimate): _adaptation_fields.
+OURS: dict[str, tuple[str, tuple[Field, ...]]] = {
+    "/truth": ("Truth", (_T, _doubles("zeta", 2), _doubles("zeta_dot", 3), _doubles("qpos", 4), _doubles("qvel", 5))),
+    "/estimate": ("Estimate", (_T, _doubles("zeta", 2), _doubles("zeta_dot", 3), _doubles("error", 4))),
+    "/reference": ("Reference", (_T, _doubles("theta_d", 2), _doubles("alpha_d", 3))),
     "/control": (
-        "wipmj.Control",
-        {
-            **_TIME,
-            "tau1": _NUM,
-            "tau2": _NUM,
-            "tau_l": _NUM,
-            "tau_r": _NUM,
-            "saturated_l": {"type": "boolean"},
-            "saturated_r": {"type": "boolean"},
-        },
+        "Control",
+        (_T, *(Field(n, i, "double") for i, n in enumerate(("tau1", "tau2", "tau_l", "tau_r"), 2)))
+        + (Field("saturated_l", 6, "bool"), Field("saturated_r", 7, "bool")),
     ),
-    "/adaptation": ("wipmj.Adaptation", {}),  # properties per episode: _adaptation_props
     "/sensors": (
-        "wipmj.Sensors",
-        {**_TIME, "gyro": _arr(3), "quat": _arr(4), "enc_pos": _arr(2), "enc_vel": _arr(2), "accel": _arr(3)},
+        "Sensors",
+        (_T, *(_doubles(n, i) for i, n in enumerate(("gyro", "quat", "enc_pos", "enc_vel", "accel"), 2))),
     ),
-    "/contact": ("wipmj.Contact", {**_TIME, "normal_force_l": _NUM, "normal_force_r": _NUM}),
-    "/tf": ("foxglove.FrameTransform", None),  # None: the official schema (wipmj/schemas/)
-    "/scene": ("foxglove.SceneUpdate", None),
+    "/contact": ("Contact", (_T, Field("normal_force_l", 2, "double"), Field("normal_force_r", 3, "double"))),
 }
 ANALYTIC_ONLY_MISSING = ("/contact",)  # the analytic plants model no contact: the channel is left out there
-SCHEMA_DIR = Path(__file__).resolve().parent / "schemas"
 
 
-def _schema_bytes(name: str, props: dict | None) -> bytes:
-    """The JSON Schema of a channel: the official Foxglove one (npm @foxglove/schemas 2.1.0, MIT, vendored
-    in wipmj/schemas/), or ours, complete: every object lists its properties, every array its items."""
-    if props is None:
-        return (SCHEMA_DIR / f"{name}.json").read_bytes()
-    return json.dumps({"title": name, "type": "object", "properties": props}).encode()
+def field_name(name: str) -> str:
+    """A protobuf field name for an estimate's name (letters, digits, _; not starting with a digit)."""
+    out = re.sub(r"\W", "_", name, flags=re.ASCII)
+    return out if re.match(r"[A-Za-z_]", out) else f"_{out}"
 
 
-def _adaptation_props(names) -> dict:
-    """/adaptation with the controller's estimate names as properties (a viewer can plot each by name)."""
-    estimates = {"type": "object", "properties": {n: _NUM for n in names}, "description": "adaptive estimates"}
-    return {**_TIME, "estimates": estimates, "lyapunov": _NUM}
+def _adaptation_fields(names) -> tuple[Field, ...]:
+    """/adaptation with the controller's estimates as named fields (a viewer plots each by name)."""
+    seen: set[str] = set()
+    est = []
+    for i, n in enumerate(names, 1):
+        f = field_name(n)
+        while f in seen:
+            f += "_"
+        seen.add(f)
+        est.append(Field(f, i, "double"))
+    return (
+        _T,
+        Field("estimates", 2, "message", fields=tuple(est), type_name="Estimates"),
+        Field("lyapunov", 3, "double"),
+    )
+
+
+def _tf_fields(child: str, parent: str) -> Field:
+    """One foxglove.FrameTransform, an entry of foxglove.FrameTransforms' repeated field 1 (field
+    numbers of the official schema; the tests check the bytes against foxglove-sdk's encoder). It is
+    named after its child frame: the name only picks its columns."""
+    xyz = tuple(Field(c, i, "double") for i, c in enumerate("xyz", 1))
+    return Field(
+        child,
+        1,
+        "message",
+        fields=(
+            Field("timestamp", 1, "message", fields=(Field("sec", 1, "uint"), Field("nsec", 2, "uint"))),
+            Field("parent_frame_id", 2, "string", value=parent),
+            Field("child_frame_id", 3, "string", value=child),
+            Field("translation", 4, "message", fields=xyz),
+            Field("rotation", 5, "message", fields=(*xyz, Field("w", 4, "double"))),
+        ),
+    )
 
 
 def git_commit() -> str:
@@ -101,32 +119,50 @@ def git_commit() -> str:
         return ""
 
 
-def _ns(t: float) -> int:
-    return int(round(t * 1e9))
+class _File:
+    """The log file as foxglove-sdk's writer sees it. The writer reports a failed write only as
+    'I/O error', so the OSError (ENOSPC, EROFS, ...) is kept here to be named; after it the file
+    is dead: later writes (the writer closing at exit) are dropped, the bytes on disk stay as they are."""
+
+    def __init__(self, path: Path):
+        self.f = open(path, "wb")
+        self.error: OSError | None = None
+        self.dead = False
+
+    def _guard(self, fn, *args):
+        try:
+            return fn(*args)
+        except OSError as exc:
+            self.error = self.error or exc
+            raise
+
+    def write(self, b):
+        return len(b) if self.dead else self._guard(self.f.write, b)
+
+    def seek(self, *args):
+        return 0 if self.dead else self._guard(self.f.seek, *args)
+
+    def tell(self):
+        return 0 if self.dead else self._guard(self.f.tell)
+
+    def flush(self):
+        return None if self.dead else self._guard(self.f.flush)
+
+    def kill(self) -> None:
+        self.dead = True
+        try:
+            self.f.close()
+        except OSError:
+            pass
 
 
-def _stamp(t: float) -> dict:
-    ns = _ns(t)
-    return {"sec": ns // 1_000_000_000, "nsec": ns % 1_000_000_000}
-
-
-def _tf(t: float, parent: str, child: str, xyz, quat_wxyz) -> dict:
-    w, x, y, z = quat_wxyz
-    return {
-        "timestamp": _stamp(t),
-        "parent_frame_id": parent,
-        "child_frame_id": child,
-        "translation": {"x": xyz[0], "y": xyz[1], "z": xyz[2]},
-        "rotation": {"x": x, "y": y, "z": z, "w": w},
-    }
-
-
-class McapRecorder:
-    """A runner sink writing one episode to an MCAP file."""
+class FoxgloveSink:
+    """A runner sink writing one episode's channels to an MCAP file and/or serving them live on a
+    Foxglove WebSocket server (paced to real time, so a viewer sees the run as it happens)."""
 
     def __init__(
         self,
-        path: str | Path,
+        path: str | Path | None,
         *,
         dt: float,
         scenario_text: str,
@@ -137,48 +173,44 @@ class McapRecorder:
         meta: dict,
         true_estimates=None,
         log_every: int = 1,
+        server=None,
     ):
-        self.path = Path(path)
+        import foxglove
+
+        self.path = Path(path) if path is not None else None
         self.dt = dt
         self.log_every = max(1, int(log_every))
         self.estimate_names = list(estimate_names)
-        self.wheel_offsets = wheel_offsets
-        self._file = None
+        self.wheel_offsets = dict(wheel_offsets)
+        self.server = server
+        self._ctx = server.context if server is not None else foxglove.Context()
+        self._file = self._writer = None
+        self._closed = False
+        self._wall0 = None
+        self._queue: queue.Queue = queue.Queue(QUEUE)
+        self._thread_error: BaseException | None = None
+        self._thread = threading.Thread(target=self._drain, name="wipmj-log-writer", daemon=True)
+        self._thread.start()
         with self._failing():
-            self._start(scenario_text, model_xml, shapes, meta, true_estimates)
+            if self.path is not None:
+                self._open_file(meta, true_estimates, scenario_text, model_xml)
+            self._open_channels(meta.get("plant") == "mujoco")
+            self._scene(shapes)
 
-    @contextlib.contextmanager
-    def _failing(self):
-        """A failed write (disk full) is an OutputError naming the file; the file is closed at once, so
-        nothing tries to flush its buffer again at exit (the bytes already written stay readable)."""
-        try:
-            with writing(self.path):
-                yield
-        except OutputError:
-            if self._file is not None:
-                try:
-                    self._file.close()
-                except OSError:
-                    pass
-            raise
+    # --- set-up --------------------------------------------------------------------------------
 
-    def _start(self, scenario_text, model_xml, shapes, meta, true_estimates) -> None:
-        self._file = open(self.path, "wb")
-        self._writer = Writer(self._file, chunk_size=CHUNK_BYTES, compression=CompressionType.ZSTD, index_types=INDEXES)
-        self._writer.start(profile="", library=LIBRARY)
-        self._channels = {}
-        self._contact = meta.get("plant") == "mujoco"
-        for topic, (name, props) in TOPICS.items():
-            if topic in ANALYTIC_ONLY_MISSING and not self._contact:
-                continue
-            props = _adaptation_props(self.estimate_names) if topic == "/adaptation" else props
-            sid = self._writer.register_schema(name=name, encoding="jsonschema", data=_schema_bytes(name, props))
-            self._channels[topic] = self._writer.register_channel(topic=topic, message_encoding="json", schema_id=sid)
-        now = time.time_ns()
+    def _open_file(self, meta, true_estimates, scenario_text, model_xml) -> None:
+        import foxglove
         import mujoco
+        from foxglove.mcap import MCAPWriteOptions
 
+        self._file = _File(self.path)
+        # One compression thread per file: batches write many logs at once on their own threads.
+        options = MCAPWriteOptions(chunk_size=CHUNK_BYTES, compression_threads=0, profile="")
+        self._writer = foxglove.open_mcap(self._file, context=self._ctx, writer_options=options)
         self.meta = {
             "wipmj": wipmj.__version__,
+            "log_format": FORMAT,
             "mujoco": mujoco.__version__,
             "python": platform.python_version(),
             "git_commit": git_commit(),
@@ -188,129 +220,248 @@ class McapRecorder:
             "true_estimates": json.dumps(list(true_estimates or [])),
             **{k: str(v) for k, v in meta.items()},
         }
-        self._writer.add_metadata("wipmj", self.meta)
-        self._writer.add_attachment(now, 0, "scenario.toml", "application/toml", scenario_text.encode())
-        self._writer.add_attachment(now, 0, "model.xml", "application/xml", model_xml.encode())
-        self._seq = 0
-        self._write("/scene", 0.0, self._scene(shapes))
-
-    def _scene(self, shapes) -> dict:
-        entities = []
-        for i, s in enumerate(shapes):
-            w, x, y, z = s.quat_wxyz
-            pose = {"position": dict(zip("xyz", s.pos)), "orientation": {"x": x, "y": y, "z": z, "w": w}}
-            color = dict(zip("rgba", s.rgba))
-            cubes, cylinders, spheres = [], [], []
-            if s.kind == "box":
-                cubes.append({"pose": pose, "size": dict(zip("xyz", [2 * v for v in s.size])), "color": color})
-            elif s.kind == "cylinder":
-                d = 2 * s.size[0]
-                cylinders.append(
-                    {
-                        "pose": pose,
-                        "size": {"x": d, "y": d, "z": 2 * s.size[1]},
-                        "bottom_scale": 1,
-                        "top_scale": 1,
-                        "color": color,
-                    }
-                )
-            else:
-                d = 2 * s.size[0]
-                spheres.append({"pose": pose, "size": {"x": d, "y": d, "z": d}, "color": color})
-            entities.append(
-                {
-                    "timestamp": _stamp(0.0),
-                    "frame_id": s.body,
-                    "id": f"{s.body}/{i}",
-                    "lifetime": {"sec": 0, "nsec": 0},
-                    "frame_locked": True,
-                    "metadata": [],
-                    "arrows": [],
-                    "cubes": cubes,
-                    "spheres": spheres,
-                    "cylinders": cylinders,
-                    "lines": [],
-                    "triangles": [],
-                    "texts": [],
-                    "models": [],
-                }
-            )
-        return {"deletions": [], "entities": entities}
-
-    def _write(self, topic: str, t: float, msg: dict) -> None:
-        ns = _ns(t)
-        self._writer.add_message(
-            self._channels[topic], log_time=ns, data=json.dumps(msg).encode(), publish_time=ns, sequence=self._seq
+        self._writer.write_metadata("wipmj", self.meta)
+        now = time.time_ns()
+        self._writer.attach(
+            log_time=now,
+            create_time=now,
+            name="scenario.toml",
+            media_type="application/toml",
+            data=scenario_text.encode(),
+        )
+        self._writer.attach(
+            log_time=now, create_time=now, name="model.xml", media_type="application/xml", data=model_xml.encode()
         )
 
-    def block(self, rec: dict, start: int, stop: int) -> None:
-        """Encode rows [start, stop) of the runner's arrays (every log_every-th step); a failed write
-        (disk full) is an OutputError naming the file, which stays readable up to its last chunk."""
-        with self._failing():
-            self._block(rec, start, stop)
+    def _open_channels(self, contact: bool) -> None:
+        import foxglove
+        from foxglove.messages import FrameTransforms
 
-    def _block(self, rec: dict, start: int, stop: int) -> None:
+        tables = dict(OURS)
+        if not contact:
+            for topic in ANALYTIC_ONLY_MISSING:
+                tables.pop(topic)
+        tables["/adaptation"] = ("Adaptation", _adaptation_fields(self.estimate_names))
+        self._fields, self._channels = {}, {}
+        self._encoder = None  # made from the first block's column widths
+        for topic, (name, fields) in tables.items():
+            schema = foxglove.Schema(
+                name=f"wipmj.{name}", encoding="protobuf", data=file_descriptor_set("wipmj", name, fields)
+            )
+            self._fields[topic] = fields
+            self._channels[topic] = foxglove.Channel(
+                topic, schema=schema, message_encoding="protobuf", context=self._ctx
+            )
+        frames = [("pendulum", "world"), *((w, "pendulum") for w in self.wheel_offsets)]
+        self._fields["/tf"] = tuple(_tf_fields(child, parent) for child, parent in frames)
+        self._channels["/tf"] = foxglove.Channel(
+            "/tf", schema=FrameTransforms.get_schema(), message_encoding="protobuf", context=self._ctx
+        )
+
+    def _scene(self, shapes) -> None:
+        """The robot's primitives once, each locked to its body's frame: /tf moves them."""
+        from foxglove.channels import SceneUpdateChannel
+        from foxglove.messages import (
+            Color,
+            CubePrimitive,
+            CylinderPrimitive,
+            Pose,
+            Quaternion,
+            SceneEntity,
+            SceneUpdate,
+            SpherePrimitive,
+            Vector3,
+        )
+
+        entities = []
+        for i, s in enumerate(shapes):
+            w, x, y, z = (float(v) for v in s.quat_wxyz)
+            pose = Pose(
+                position=Vector3(**dict(zip("xyz", map(float, s.pos)))), orientation=Quaternion(x=x, y=y, z=z, w=w)
+            )
+            color = Color(**dict(zip("rgba", map(float, s.rgba))))
+            prim: dict = {}
+            if s.kind == "box":
+                size = Vector3(**dict(zip("xyz", (2 * float(v) for v in s.size))))
+                prim["cubes"] = [CubePrimitive(pose=pose, size=size, color=color)]
+            elif s.kind == "cylinder":
+                d = 2 * float(s.size[0])
+                size = Vector3(x=d, y=d, z=2 * float(s.size[1]))
+                prim["cylinders"] = [CylinderPrimitive(pose=pose, size=size, bottom_scale=1, top_scale=1, color=color)]
+            else:
+                d = 2 * float(s.size[0])
+                prim["spheres"] = [SpherePrimitive(pose=pose, size=Vector3(x=d, y=d, z=d), color=color)]
+            entities.append(SceneEntity(frame_id=s.body, id=f"{s.body}/{i}", frame_locked=True, **prim))
+        self._scene_channel = SceneUpdateChannel("/scene", context=self._ctx)
+        self._scene_channel.log(SceneUpdate(entities=entities), log_time=0)
+
+    # --- per block -----------------------------------------------------------------------------
+
+    def _failing(self):
+        return _Failing(self)
+
+    def block(self, rec: dict, start: int, stop: int) -> None:
+        """Hand rows [start, stop) of the runner's arrays (every log_every-th step) to the writer
+        thread, which encodes them and ends the chunk while the next block is simulated. A failed
+        write (disk full) is an OutputError naming the file, here or at close(); the file stays
+        readable up to its last chunk."""
+        with self._failing():
+            if self._thread_error is not None:
+                raise self._thread_error
+            item = self._block(rec, start, stop)
+            if item is not None:
+                self._queue.put(item)  # at most QUEUE blocks wait: memory stays bounded
+        if self.server is not None:
+            self._pace(stop * self.dt)
+
+    def _drain(self) -> None:
+        """The writer thread: encode and write blocks until close(); after a failure, keep taking
+        blocks (and drop them) so the runner never waits on a full queue."""
+        while (item := self._queue.get()) is not None:
+            if self._thread_error is None:
+                try:
+                    self._write(*item)
+                except BaseException as exc:  # noqa: BLE001 - re-raised in the runner's thread
+                    self._thread_error = exc
+
+    def _write(self, values: np.ndarray, stamps: list[int]) -> None:
+        for topic, msgs in self._encoder.encode(values).items():
+            log = self._channels[topic].base.log  # the native call under Channel.log (bytes only: half the cost)
+            for msg, stamp in zip(msgs, stamps):
+                log(msg, stamp, None)
+        if self._writer is not None:
+            self._writer.flush()  # the block's chunk is on disk: a kill from here on loses only later blocks
+
+    def _block(self, rec: dict, start: int, stop: int):
+        """(values, log times in ns) of the block's logged rows: one matrix of every value, whose
+        columns the encoder's plan indexes (made from the first block)."""
         first = start + (-start) % self.log_every
-        rows = range(first, stop, self.log_every)
-        if not rows:
-            return
         sl = slice(first, stop, self.log_every)
-        cols = {k: v[sl].tolist() for k, v in rec.items()}
-        err = (rec["estimate"][sl] - rec["truth"][sl]).tolist()
-        names = self.estimate_names
-        for i, k in enumerate(rows):
-            t = k * self.dt
-            truth, est, q = cols["truth"][i], cols["estimate"][i], cols["qpos"][i]
-            self._seq += 1
-            self._write(
-                "/truth", t, {"t": t, "zeta": truth[:3], "zeta_dot": truth[3:], "qpos": q, "qvel": cols["qvel"][i]}
-            )
-            self._write("/estimate", t, {"t": t, "zeta": est[:3], "zeta_dot": est[3:], "error": err[i]})
-            ref = cols["reference"][i]
-            self._write("/reference", t, {"t": t, "theta_d": ref[:3], "alpha_d": ref[3:]})
-            tg, tw, sat = cols["tau_generalized"][i], cols["tau_wheels"][i], cols["saturated"][i]
-            self._write(
-                "/control",
-                t,
-                {
-                    "t": t,
-                    "tau1": tg[0],
-                    "tau2": tg[1],
-                    "tau_l": tw[0],
-                    "tau_r": tw[1],
-                    "saturated_l": sat[0] > 0.5,
-                    "saturated_r": sat[1] > 0.5,
-                },
-            )
-            self._write(
-                "/adaptation",
-                t,
-                {"t": t, "estimates": dict(zip(names, cols["estimates"][i])), "lyapunov": cols["lyapunov"][i]},
-            )
-            y = cols["sensors"][i]
-            self._write(
-                "/sensors",
-                t,
-                {"t": t, "gyro": y[0:3], "quat": y[3:7], "enc_pos": y[7:9], "enc_vel": y[9:11], "accel": y[11:14]},
-            )
-            if self._contact:
-                nf = cols["normal_forces"][i]
-                self._write("/contact", t, {"t": t, "normal_force_l": nf[0], "normal_force_r": nf[1]})
-            self._write("/tf", t, _tf(t, "world", "pendulum", q[:3], q[3:7]))
-            for j, (wheel, offset) in enumerate(self.wheel_offsets.items()):
-                half = q[7 + j] / 2
-                self._write("/tf", t, _tf(t, "pendulum", wheel, offset, (np.cos(half), 0.0, np.sin(half), 0.0)))
-        self._writer.flush()  # the block's chunk is on disk: a kill from here on loses only later blocks
+        ns = np.arange(first, stop, self.log_every, dtype=np.int64) * int(round(self.dt * 1e9))
+        n = len(ns)
+        if n == 0:
+            return None
+        truth, est = rec["truth"][sl], rec["estimate"][sl]
+        half = rec["qpos"][sl][:, 7 : 7 + len(self.wheel_offsets)] / 2
+        parts = {
+            "t": ns[:, None] / 1e9,
+            "sec": ns[:, None] // 1_000_000_000,
+            "nsec": ns[:, None] % 1_000_000_000,
+            "truth": truth,
+            "estimate": est,
+            "error": est - truth,
+            **{k: rec[k][sl] for k in ("reference", "qpos", "qvel", "tau_generalized", "tau_wheels", "estimates")},
+            "saturated": rec["saturated"][sl] > 0.5,
+            "lyapunov": rec["lyapunov"][sl][:, None],
+            "sensors": rec["sensors"][sl],
+            "normal_forces": rec["normal_forces"][sl],
+            "wheel_offsets": np.tile(np.ravel(list(self.wheel_offsets.values())), (n, 1)),
+            # (x, y, z, w) of each wheel's rotation by its angle about the axle, the body's y axis
+            "wheel_quats": np.stack([0 * half, np.sin(half), 0 * half, np.cos(half)], axis=2).reshape(n, -1),
+        }
+        if self._encoder is None:
+            self._encoder = Encoder(self._messages(_layout(parts)))
+        return np.concatenate([np.reshape(v, (n, -1)) for v in parts.values()], axis=1), ns.tolist()
+
+    def _messages(self, c: dict) -> dict:
+        """Each topic's fields and the columns of the block matrix its values are in (c: _layout)."""
+        truth, est, q = c["truth"], c["estimate"], c["qpos"]
+        ref, tg, tw, sat, y = c["reference"], c["tau_generalized"], c["tau_wheels"], c["saturated"], c["sensors"]
+        t, nf = c["t"], c["normal_forces"]
+        names = [f.name for f in self._fields["/adaptation"][1].fields]
+        columns = {
+            "/truth": {"t": t, "zeta": truth[:3], "zeta_dot": truth[3:], "qpos": q, "qvel": c["qvel"]},
+            "/estimate": {"t": t, "zeta": est[:3], "zeta_dot": est[3:], "error": c["error"]},
+            "/reference": {"t": t, "theta_d": ref[:3], "alpha_d": ref[3:]},
+            "/control": {"t": t, "tau1": tg[0], "tau2": tg[1], "tau_l": tw[0], "tau_r": tw[1]}
+            | {"saturated_l": sat[0], "saturated_r": sat[1]},
+            "/adaptation": {"t": t, "estimates": dict(zip(names, c["estimates"])), "lyapunov": c["lyapunov"]},
+            "/sensors": {"t": t, **{k: y[a:b] for k, a, b in _SENSOR_SLICES}},
+            "/contact": {"t": t, "normal_force_l": nf[0], "normal_force_r": nf[1]},
+        }
+        stamp = {"sec": c["sec"], "nsec": c["nsec"]}
+        tf = {
+            "pendulum": {
+                "timestamp": stamp,
+                "translation": dict(zip("xyz", q[:3])),
+                "rotation": dict(zip("xyzw", q[[4, 5, 6, 3]])),
+            }
+        }
+        for j, wheel in enumerate(self.wheel_offsets):
+            offset, quat = c["wheel_offsets"][3 * j : 3 * j + 3], c["wheel_quats"][4 * j : 4 * j + 4]
+            tf[wheel] = {
+                "timestamp": stamp,
+                "translation": dict(zip("xyz", offset)),
+                "rotation": dict(zip("xyzw", quat)),
+            }
+        columns["/tf"] = tf
+        return {topic: (self._fields[topic], columns[topic]) for topic in self._channels}
+
+    def _pace(self, t_sim: float) -> None:
+        """Live: wait until the wall clock has caught up with the simulated time."""
+        if self._wall0 is None:
+            self._wall0 = time.perf_counter() - t_sim
+        ahead = t_sim - (time.perf_counter() - self._wall0)
+        if ahead > 0:
+            time.sleep(ahead)
 
     def close(self, summary: dict | None = None) -> None:
         """Write the run's summary metrics as metadata and finish the file."""
-        if self._file.closed:  # an earlier write failed: the file is as complete as it will get
+        if self._closed:
+            return
+        self._queue.put(None)
+        self._thread.join()
+        self._closed = True
+        if self._writer is None:
             return
         with self._failing():
+            if self._thread_error is not None:
+                raise self._thread_error
             if summary is not None:
-                self._writer.add_metadata("summary", {"json": json.dumps(summary, default=str)})
-            self._writer.finish()
-            self._file.close()
+                self._writer.write_metadata("summary", {"json": json.dumps(summary, default=str)})
+            self._writer.close()
+            self._file.f.close()
+
+
+_SENSOR_SLICES = (("gyro", 0, 3), ("quat", 3, 7), ("enc_pos", 7, 9), ("enc_vel", 9, 11), ("accel", 11, 14))
+
+
+def _layout(parts: dict) -> dict[str, np.ndarray]:
+    """The column indices of each part of the block matrix (parts in order, each (n, width))."""
+    out, k = {}, 0
+    for name, v in parts.items():
+        w = int(np.prod(np.shape(v)[1:]))
+        out[name] = np.arange(k, k + w)
+        k += w
+    return out
+
+
+class _Failing:
+    """A failed write is an OutputError naming the file; the file is closed at once, so nothing
+    writes to it again at exit (the bytes already written stay readable)."""
+
+    def __init__(self, sink: FoxgloveSink):
+        self.sink = sink
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, kind, exc, tb):
+        sink = self.sink
+        f = sink._file
+        if exc is None or f is None:
+            return False
+        os_error = exc if isinstance(exc, OSError) else f.error
+        if os_error is None or isinstance(exc, OutputError):
+            return False
+        sink._closed = True
+        if sink._thread.is_alive():
+            sink._queue.put(None)
+            sink._thread.join()
+        f.kill()
+        with writing(sink.path):
+            raise os_error from None
+        return False
 
 
 @dataclasses.dataclass
@@ -323,6 +474,11 @@ class LogData:
     attachments: dict[str, bytes]
     counts: dict[str, int]
     messages: dict[str, list[dict]]
+    schemas: dict[str, tuple[str, str]] = dataclasses.field(default_factory=dict)  # topic: (name, encoding)
+
+    def format(self) -> str:
+        """The log format: 2 (protobuf, wipmj >= 0.2), 1 (JSON channels, wipmj 0.1)."""
+        return self.meta.get("log_format", "1")
 
     def duration_s(self) -> float:
         """Simulated time covered by the /truth channel."""
@@ -358,20 +514,28 @@ def read_log(path: str | Path, topics: set[str] | None = None) -> LogData:
         if head != MAGIC:
             raise LogError(f"{path} is not an MCAP file (bad magic bytes)")
         f.seek(0)
+        schemas: dict[int, Schema] = {}
         channels: dict[int, str] = {}
+        decoders: dict[int, object] = {}
+        topic_schemas: dict[str, tuple[str, str]] = {}
         meta, summary, attachments = None, None, {}
         messages: dict[str, list[dict]] = {}
         counts: dict[str, int] = {}
         complete = False
         try:
             for record in StreamReader(f, skip_magic=False).records:
-                if isinstance(record, Channel):
+                if isinstance(record, Schema):
+                    schemas[record.id] = record
+                elif isinstance(record, Channel):
                     channels[record.id] = record.topic
+                    schema = schemas.get(record.schema_id)
+                    decoders[record.id] = _decoder(record, schema)
+                    topic_schemas[record.topic] = (schema.name if schema else "", record.message_encoding)
                 elif isinstance(record, Message):
                     topic = channels.get(record.channel_id, "?")
                     counts[topic] = counts.get(topic, 0) + 1
                     if topics is None or topic in topics:
-                        messages.setdefault(topic, []).append(json.loads(record.data))
+                        messages.setdefault(topic, []).append(decoders[record.channel_id](record.data))
                 elif isinstance(record, Metadata):
                     if record.name == "wipmj":
                         meta = dict(record.metadata)
@@ -385,7 +549,36 @@ def read_log(path: str | Path, topics: set[str] | None = None) -> LogData:
             complete = False
     if meta is None:
         raise LogError(f"{path} is an MCAP file but not a wipmj log (no 'wipmj' metadata record)")
-    return LogData(complete, meta, summary, attachments, counts, messages)
+    return LogData(complete, meta, summary, attachments, counts, messages, topic_schemas)
+
+
+def _decoder(channel: Channel, schema: Schema | None):
+    """bytes -> dict for a channel, as a viewer decodes it: JSON (logs of format 1), or protobuf
+    through the class built from the channel's own schema."""
+    if channel.message_encoding == "json":
+        return json.loads
+    if channel.message_encoding == "protobuf" and schema is not None and schema.encoding == "protobuf":
+        cls = message_class(schema.data, schema.name)
+        return lambda data: as_dict(cls.FromString(data))
+    raise LogError(f"channel {channel.topic}: unsupported encoding {channel.message_encoding!r}")
+
+
+def as_dict(msg) -> dict:
+    """A decoded protobuf message as the dict of its fields (every field, defaults included: proto3
+    leaves zeros out of the bytes)."""
+    out = {}
+    for fd in msg.DESCRIPTOR.fields:
+        v = getattr(msg, fd.name)
+        if fd.message_type is not None:
+            out[fd.name] = [as_dict(m) for m in v] if _repeated(fd) else as_dict(v)
+        else:
+            out[fd.name] = list(v) if _repeated(fd) else v
+    return out
+
+
+def _repeated(fd) -> bool:
+    is_repeated = getattr(fd, "is_repeated", None)  # protobuf >= 7; before it, the label
+    return fd.label == fd.LABEL_REPEATED if is_repeated is None else is_repeated
 
 
 def arrays_from_log(log: LogData) -> dict:
@@ -410,7 +603,8 @@ def _arrays_from_log(log: LogData) -> dict:
         "reference": np.array([m["theta_d"] + m["alpha_d"] for m in ref]).reshape(n, 6),
         "tau_generalized": np.array([[m["tau1"], m["tau2"]] for m in ctl]).reshape(n, 2),
         "tau_wheels": np.array([[m["tau_l"], m["tau_r"]] for m in ctl]).reshape(n, 2),
-        "estimates": np.array([[m["estimates"][k] for k in names] for m in ada]).reshape(n, len(names)),
+        # by position: format 2 names the fields with field_name(name), format 1 with the names
+        "estimates": np.array([list(m["estimates"].values()) for m in ada]).reshape(n, len(names)),
         "lyapunov": np.array([m["lyapunov"] for m in ada]),
         "estimate_names": names,
         "true_estimates": json.loads(log.meta.get("true_estimates", "[]")),  # older logs: none
