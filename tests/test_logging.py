@@ -10,10 +10,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 import rerun as rr
+from google.protobuf.json_format import MessageToDict
 from mcap.reader import make_reader
 from mcap.writer import Writer
-
-from google.protobuf.json_format import MessageToDict
 
 from tests.conftest import recorded_episode
 from tests.test_viewer_schemas import message_class

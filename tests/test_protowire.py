@@ -33,19 +33,18 @@ def test_frame_transforms_are_byte_identical_to_foxglove_sdk():
     }
     fields = (_tf_fields("a", "world"), _tf_fields("b", "a"))
     ours = Encoder({"tf": (fields, frames)}).encode(values)["tf"]
+
+    def tf(i, parent, child, c):
+        return FrameTransform(
+            timestamp=Timestamp(sec=int(ns[i] // 10**9), nsec=int(ns[i] % 10**9)),
+            parent_frame_id=parent,
+            child_frame_id=child,
+            translation=Vector3(x=v[i, c], y=v[i, c + 1], z=v[i, c + 2]),
+            rotation=Quaternion(x=v[i, c + 3], y=v[i, c + 4], z=v[i, c + 5], w=v[i, c + 6]),
+        )
+
     for i in range(n):
-        ts = Timestamp(sec=int(ns[i] // 10**9), nsec=int(ns[i] % 10**9))
-
-        def tf(parent, child, c):
-            return FrameTransform(
-                timestamp=ts,
-                parent_frame_id=parent,
-                child_frame_id=child,
-                translation=Vector3(x=v[i, c], y=v[i, c + 1], z=v[i, c + 2]),
-                rotation=Quaternion(x=v[i, c + 3], y=v[i, c + 4], z=v[i, c + 5], w=v[i, c + 6]),
-            )
-
-        assert ours[i] == FrameTransforms(transforms=[tf("world", "a", 0), tf("a", "b", 7)]).encode(), i
+        assert ours[i] == FrameTransforms(transforms=[tf(i, "world", "a", 0), tf(i, "a", "b", 7)]).encode(), i
 
 
 def decoder(data: bytes, name: str):
