@@ -43,18 +43,19 @@ def check_rates(sc, dt: float, log_rate_hz: float | None = None) -> None:
 
 
 def episode_sinks(
-    model_path, plant, ctrl, sc, mcap_path=None, log_rate=None, rrd_path=None, spawn=False, connect=None
+    model_path, plant, ctrl, sc, mcap_path=None, log_rate=None, rrd_path=None, spawn=False, connect=None, foxglove=None
 ) -> list:
-    """MCAP recorder and/or Rerun stream for one episode (each optional)."""
+    """The MCAP log and/or live Foxglove server (foxglove=(host, port)) of one episode, and/or its
+    Rerun stream (each optional)."""
     from wipmj import geometry, model
 
     sinks = []
-    if not (mcap_path or rrd_path or spawn or connect):
+    if not (mcap_path or foxglove or rrd_path or spawn or connect):
         return sinks
     xml_path = Path(model_path) if model_path else model.DEFAULT_MODEL
     mj = model.load_model(xml_path)
     shapes, offsets = geometry.robot_shapes(mj), geometry.wheel_offsets(mj)
-    if mcap_path:
+    if mcap_path or foxglove:
         from wipmj.mcaplog import FoxgloveSink
 
         every = max(1, int(round(1.0 / (log_rate * plant.dt)))) if log_rate else 1
@@ -77,6 +78,7 @@ def episode_sinks(
                 true_estimates=true_estimates(ctrl),
                 meta=meta,
                 log_every=every,
+                serve=foxglove,
             )
         )
     if rrd_path or spawn or connect:

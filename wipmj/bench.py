@@ -135,6 +135,9 @@ def run(repeats: int = 3, seconds: float = 20.0, n_batch: int = 32, nthread: int
         "batch_scaling": med["batch"] / med["batch1"],
         "batch_vs_replay": med["batch"] / med["batch_replay"],
         "closed_loop_ratio": med["closed"] / med["raw"],
+        # Logging's cost: full-rate and 100 Hz MCAP logging against the same run unlogged, same engine.
+        "logged_vs_unlogged": med["logged"] / med["closed"],
+        "logged_100hz_vs_unlogged": med["logged100"] / med["closed"],
         "logged_ratio": med["logged"] / med["raw"],
         "logged_100hz_ratio": med["logged100"] / med["raw"],
         "settings": {

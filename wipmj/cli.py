@@ -14,6 +14,10 @@ from wipmj.assembly import episode_sinks
 from wipmj.output import write_json, write_text
 
 EXIT_OK, EXIT_CHECK_FAILED, EXIT_USAGE = 0, 1, 2
+LOOPBACK, FOXGLOVE_PORT = (
+    "127.0.0.1",
+    8765,
+)  # Foxglove's default WebSocket port; nothing beyond this machine unless asked
 
 
 class UsageError(Exception):
@@ -79,9 +83,18 @@ def cmd_run(args) -> int:
 
     plant, ctrl = assembly.build(args.plant, args.model, args.controller, sc)
     assembly.check_rates(sc, plant.dt, args.log_rate)
+    live = (args.foxglove_host, args.foxglove_port) if args.foxglove else None
+    if not args.foxglove and (args.foxglove_host != LOOPBACK or args.foxglove_port != FOXGLOVE_PORT):
+        raise UsageError("--foxglove-host and --foxglove-port need --foxglove")
+    if not 0 <= args.foxglove_port <= 65535:
+        raise UsageError(f"--foxglove-port {args.foxglove_port}: expected a port number 0-65535 (0: any free port)")
     sinks = episode_sinks(
-        args.model, plant, ctrl, sc, mcap_path, args.log_rate, rrd_path, args.rerun, args.rerun_connect
+        args.model, plant, ctrl, sc, mcap_path, args.log_rate, rrd_path, args.rerun, args.rerun_connect, live
     )
+    if live and not args.quiet:
+        port = next(s.server.port for s in sinks if getattr(s, "server", None))
+        print(f"Foxglove: ws://{args.foxglove_host}:{port} (in Foxglove: Open connection, Foxglove WebSocket;"
+              " paced to real time)", flush=True)  # fmt: skip
     ep = run_episode(
         plant, ctrl, sc, progress=progress.steps(f"{sc.name} on {args.plant}"), sinks=sinks, engine=args.engine
     )
@@ -544,6 +557,24 @@ def _add_run(sub) -> None:
     run.add_argument("--rrd", metavar="FILE", help="save a Rerun recording (open with: rerun FILE)")
     run.add_argument("--rerun", action="store_true", help="spawn a Rerun viewer and stream the episode live")
     run.add_argument("--rerun-connect", metavar="URL", help="stream to a running Rerun viewer at URL")
+    run.add_argument(
+        "--foxglove",
+        action="store_true",
+        help="serve the episode live to Foxglove over WebSocket, paced to real time (the channels of --mcap)",
+    )
+    run.add_argument(
+        "--foxglove-host",
+        default=LOOPBACK,
+        metavar="HOST",
+        help=f"address to bind (default {LOOPBACK}: this machine only)",
+    )
+    run.add_argument(
+        "--foxglove-port",
+        type=int,
+        default=FOXGLOVE_PORT,
+        metavar="PORT",
+        help=f"port (default {FOXGLOVE_PORT}; 0: any free one)",
+    )
     _engine_option(run)
     run.set_defaults(func=cmd_run)
 
@@ -678,7 +709,7 @@ def main(argv: list[str] | None = None) -> int:
     from wipmj.batch import BatchError
     from wipmj.claims import ClaimsError
     from wipmj.engine import EngineError
-    from wipmj.mcaplog import LogError
+    from wipmj.mcaplog import LiveError, LogError
     from wipmj.model import ModelError
     from wipmj.output import OutputError
     from wipmj.plugins import PluginError
@@ -697,6 +728,7 @@ def main(argv: list[str] | None = None) -> int:
         ModelError,
         ScenarioError,
         LogError,
+        LiveError,
         BatchError,
         SweepError,
         RerunError,

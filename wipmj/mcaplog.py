@@ -38,6 +38,10 @@ QUEUE = 2  # blocks handed to the writer thread and not yet written
 FORMAT = "2"  # 1: JSON channels, one foxglove.FrameTransform per frame (wipmj 0.1); 2: protobuf
 
 
+class LiveError(ValueError):
+    """The Foxglove WebSocket server cannot start (port in use, unknown host): one line, exit 2."""
+
+
 class LogError(ValueError):
     """A file that is not a readable wipmj MCAP log."""
 
@@ -157,8 +161,9 @@ class _File:
 
 
 class FoxgloveSink:
-    """A runner sink writing one episode's channels to an MCAP file and/or serving them live on a
-    Foxglove WebSocket server (paced to real time, so a viewer sees the run as it happens)."""
+    """A runner sink writing one episode's channels to an MCAP file (path) and/or serving them live
+    on a Foxglove WebSocket server (serve=(host, port)), paced to real time so a viewer sees the run
+    as it happens."""
 
     def __init__(
         self,
@@ -173,7 +178,7 @@ class FoxgloveSink:
         meta: dict,
         true_estimates=None,
         log_every: int = 1,
-        server=None,
+        serve: tuple[str, int] | None = None,
     ):
         import foxglove
 
@@ -182,8 +187,15 @@ class FoxgloveSink:
         self.log_every = max(1, int(log_every))
         self.estimate_names = list(estimate_names)
         self.wheel_offsets = dict(wheel_offsets)
-        self.server = server
-        self._ctx = server.context if server is not None else foxglove.Context()
+        self._ctx = foxglove.Context()
+        self.server = None
+        if serve is not None:
+            host, port = serve
+            try:
+                self.server = foxglove.start_server(name="wipmj", host=host, port=port, context=self._ctx)
+            except RuntimeError as exc:
+                reason = str(exc).removeprefix("FoxgloveError: ")
+                raise LiveError(f"cannot serve Foxglove on {host}:{port}: {reason}") from None
         self._file = self._writer = None
         self._closed = False
         self._wall0 = None
@@ -412,6 +424,8 @@ class FoxgloveSink:
         self._queue.put(None)
         self._thread.join()
         self._closed = True
+        if self.server is not None:
+            self.server.stop()
         if self._writer is None:
             return
         with self._failing():

@@ -1,0 +1,111 @@
+"""`wipmj run --foxglove`: a real WebSocket client (Foxglove's protocol, subprotocol foxglove.sdk.v1)
+subscribes on loopback and decodes what it receives with the schemas the server advertises."""
+
+import base64
+import json
+import re
+import struct
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
+
+websockets = pytest.importorskip("websockets.sync.client")
+
+
+def listening_addresses(port: int) -> set[str]:
+    """Local addresses with a socket listening on `port` (Linux /proc/net/tcp, state 0A = LISTEN)."""
+    out = set()
+    for line in Path("/proc/net/tcp").read_text().splitlines()[1:]:
+        local, state = line.split()[1], line.split()[3]
+        addr, p = local.split(":")
+        if int(p, 16) == port and state == "0A":
+            out.add(".".join(str(b) for b in reversed(bytes.fromhex(addr))))
+    return out
+
+
+def decoder(schema_b64: str, name: str):
+    pool = descriptor_pool.DescriptorPool()
+    for f in descriptor_pb2.FileDescriptorSet.FromString(base64.b64decode(schema_b64)).file:
+        pool.Add(f)
+    return message_factory.GetMessageClass(pool.FindMessageTypeByName(name))
+
+
+def test_a_client_receives_the_run_live_on_loopback_only(tmp_path):
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "wipmj", "run", "paper", "--duration", "3", "--foxglove", "--foxglove-port", "0"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        url = re.search(r"ws://\S+", proc.stdout.readline()).group(0)
+        port = int(url.rsplit(":", 1)[1])
+        assert listening_addresses(port) == {"127.0.0.1"}  # nothing listens beyond this machine
+        received: dict[str, list] = {"/truth": [], "/tf": []}
+        with websockets.connect(url, subprotocols=["foxglove.sdk.v1"], open_timeout=10) as ws:
+            channels = {}
+            deadline = time.time() + 20
+            while len(channels) < 2 and time.time() < deadline:
+                msg = ws.recv(timeout=10)
+                if isinstance(msg, str) and json.loads(msg)["op"] == "advertise":
+                    for ch in json.loads(msg)["channels"]:
+                        if ch["topic"] in received:
+                            channels[ch["id"]] = ch
+            assert {ch["topic"] for ch in channels.values()} == {"/truth", "/tf"}
+            subs = [{"id": i, "channelId": cid} for i, cid in enumerate(channels)]
+            ws.send(json.dumps({"op": "subscribe", "subscriptions": subs}))
+            by_sub = {s["id"]: channels[s["channelId"]] for s in subs}
+            classes = {s["id"]: decoder(by_sub[s["id"]]["schema"], by_sub[s["id"]]["schemaName"]) for s in subs}
+            while min(len(v) for v in received.values()) < 200 and time.time() < deadline:
+                msg = ws.recv(timeout=10)
+                if isinstance(msg, bytes) and msg[0] == 0x01:  # message data: op, subscription, log time, payload
+                    sub, log_time = struct.unpack_from("<IQ", msg, 1)
+                    received[by_sub[sub]["topic"]].append((log_time, classes[sub].FromString(msg[13:])))
+    finally:
+        out, err = proc.communicate(timeout=60)
+    assert proc.returncode == 0, err  # 3 s: the paper's law converges by 1.55 s
+    truth = received["/truth"]
+    assert len(truth) >= 200 and len(received["/tf"]) >= 200
+    t = np.array([m.t for _, m in truth])
+    assert np.all(np.diff(t) > 0) and [lt for lt, _ in truth] == [round(v * 1e9) for v in t]
+    assert all(abs(np.degrees(m.zeta[2])) <= 10.0 + 1e-9 for _, m in truth)  # tilt from 10 deg towards 0
+    assert {tr.child_frame_id for _, m in received["/tf"] for tr in m.transforms} == {
+        "pendulum",
+        "wheel_left",
+        "wheel_right",
+    }
+
+
+def test_a_port_in_use_is_one_line_and_exit_2():
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        s.listen()
+        port = s.getsockname()[1]
+        r = subprocess.run(
+            [
+                sys.executable,
+                "-m",
+                "wipmj",
+                "run",
+                "paper",
+                "--duration",
+                "1",
+                "--foxglove",
+                "--foxglove-port",
+                str(port),
+            ],
+            capture_output=True,
+            text=True,
+        )
+    assert r.returncode == 2
+    assert (
+        r.stderr.strip()
+        == f"wipmj run: error: cannot serve Foxglove on 127.0.0.1:{port}: Failed to bind port: Address already in use (os error 98)"
+    )
