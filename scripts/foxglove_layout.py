@@ -43,6 +43,8 @@ def layout() -> fl.Layout:
 
 
 if __name__ == "__main__":
-    out = Path(sys.argv[1] if len(sys.argv) > 1 else Path(__file__).resolve().parents[1] / "docs" / "foxglove-layout.json")
+    out = Path(
+        sys.argv[1] if len(sys.argv) > 1 else Path(__file__).resolve().parents[1] / "docs" / "foxglove-layout.json"
+    )
     out.write_text(layout().to_json() + "\n", encoding="utf-8")
     print(f"wrote {out}")

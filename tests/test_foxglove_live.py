@@ -105,7 +105,5 @@ def test_a_port_in_use_is_one_line_and_exit_2():
             text=True,
         )
     assert r.returncode == 2
-    assert (
-        r.stderr.strip()
-        == f"wipmj run: error: cannot serve Foxglove on 127.0.0.1:{port}: Failed to bind port: Address already in use (os error 98)"
-    )
+    reason = "Failed to bind port: Address already in use (os error 98)"
+    assert r.stderr.strip() == f"wipmj run: error: cannot serve Foxglove on 127.0.0.1:{port}: {reason}"

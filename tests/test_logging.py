@@ -210,3 +210,19 @@ def test_a_log_of_the_old_json_format_still_replays(tmp_path, capsys):
     a = mcaplog.arrays_from_log(mcaplog.read_log(old))
     assert np.degrees(a["truth"][0, 2]) == pytest.approx(10.0)  # the paper's initial tilt, 10 deg
     assert a["estimates"].shape == (50, len(a["estimate_names"])) == (50, 8)
+
+
+def test_bit_flipped_logs_are_one_line_or_recovered(logged, tmp_path, capsys):
+    _, path = logged
+    data = path.read_bytes()
+    rng = np.random.default_rng(5)
+    for trial in range(6):
+        b = bytearray(data)
+        for i in rng.integers(0, len(b), size=(1, 5, 50)[trial % 3]):
+            b[i] ^= 1 << int(rng.integers(8))
+        flipped = tmp_path / f"flip{trial}.mcap"
+        flipped.write_bytes(bytes(b))
+        for cmd in (["inspect", str(flipped)], ["replay", str(flipped), "--rrd", str(tmp_path / "f.rrd")]):
+            assert main(cmd) in (0, 2)  # recovered what it could, or said why not
+            err = capsys.readouterr().err.strip()
+            assert len(err.splitlines()) <= 1, err

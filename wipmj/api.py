@@ -19,7 +19,7 @@ import numpy as np
 from controllers.base import Output
 from controllers.reference import Reference
 from wipmj import assembly, batch, catalog, metrics, model, plants, scenario
-from wipmj.runner import ENGINES, Episode, run_episode
+from wipmj.runner import ENGINES, MAX_KEPT_SAMPLES, Episode, run_episode
 
 __all__ = [
     "CONTROLLERS",
@@ -165,6 +165,7 @@ def run(
     mcap: str | Path | None = None,
     rrd: str | Path | None = None,
     log_rate_hz: float | None = None,
+    keep_samples: int = MAX_KEPT_SAMPLES,
 ) -> Result:
     """Run one closed-loop episode.
 
@@ -178,6 +179,9 @@ def run(
     engine : "auto", "compiled" or "python"
     mcap, rrd : write the episode to an MCAP log / a Rerun recording
     log_rate_hz : MCAP sample rate (default: every physics step)
+    keep_samples : the most samples Result.episode's arrays hold (default 2 000 000, ~0.5 GB: every
+        step of a run up to 2000 s at 1 kHz, every m-th step of a longer one); 0 keeps none (the
+        summary is computed as the run goes either way, so memory stays flat at any duration)
     """
     sc = scenario_ if isinstance(scenario_, scenario.Scenario) else load_scenario(scenario_)
     if duration_s is not None:
@@ -193,7 +197,9 @@ def run(
     assembly.check_rates(sc, the_plant.dt, log_rate_hz)
     ctrl = make_controller(controller, Robot(robot.path, the_plant.params), sc)
     sinks = assembly.episode_sinks(robot.path, the_plant, ctrl, sc, mcap, log_rate_hz, rrd)
-    ep = run_episode(the_plant, ctrl, sc, sinks=sinks, engine=engine)
+    if not isinstance(keep_samples, int) or keep_samples < 0:
+        raise ValueError(f"keep_samples {keep_samples!r}: expected an integer >= 0")
+    ep = run_episode(the_plant, ctrl, sc, sinks=sinks, engine=engine, keep=keep_samples)
     summary = metrics.summarize(ep)
     for sink in sinks:
         sink.close(summary)

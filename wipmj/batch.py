@@ -103,7 +103,7 @@ def variant_episode(base: mujoco.MjModel, scenario: Scenario, controller: str, v
 
 def _one(scenario: Scenario, controller: str, base: mujoco.MjModel, v: Variant) -> dict:
     plant, ctrl, sc = variant_episode(base, scenario, controller, v)
-    return metrics.summarize(run_episode(plant, ctrl, sc, engine="compiled"))
+    return metrics.summarize(run_episode(plant, ctrl, sc, engine="compiled", keep=0))  # the summary alone
 
 
 def run_batch(

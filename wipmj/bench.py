@@ -42,7 +42,7 @@ def _episode(
     ep = run_episode(plant, ctrl, sc, sinks=sinks, engine=engine)
     for s in sinks:
         s.close()
-    return ep.n / (time.perf_counter() - t0), ep, plant
+    return ep.n_steps / (time.perf_counter() - t0), ep, plant
 
 
 def _replay(ep, plant) -> float:
@@ -92,7 +92,7 @@ def _episode_variant(sc, v):
     plant, ctrl, vsc = batch.variant_episode(model.load_model(), sc, "backstepping", v)
     t0 = time.perf_counter()
     ep = run_episode(plant, ctrl, vsc)
-    return ep.n / (time.perf_counter() - t0), ep, plant
+    return ep.n_steps / (time.perf_counter() - t0), ep, plant
 
 
 def run(repeats: int = 3, seconds: float = 20.0, n_batch: int = 32, nthread: int = 2) -> dict:

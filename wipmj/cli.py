@@ -14,6 +14,7 @@ from wipmj.assembly import episode_sinks
 from wipmj.output import write_json, write_text
 
 EXIT_OK, EXIT_CHECK_FAILED, EXIT_USAGE = 0, 1, 2
+PLOT_SAMPLES = 200_000  # --plot draws at most this many samples (every m-th step of a longer run)
 LOOPBACK, FOXGLOVE_PORT = (
     "127.0.0.1",
     8765,
@@ -96,8 +97,9 @@ def cmd_run(args) -> int:
         print(f"Foxglove: ws://{args.foxglove_host}:{port} (in Foxglove: Open connection, Foxglove WebSocket;"
               " paced to real time)", flush=True)  # fmt: skip
     ep = run_episode(
-        plant, ctrl, sc, progress=progress.steps(f"{sc.name} on {args.plant}"), sinks=sinks, engine=args.engine
-    )
+        plant, ctrl, sc, progress=progress.steps(f"{sc.name} on {args.plant}"), sinks=sinks, engine=args.engine,
+        keep=PLOT_SAMPLES if plot_path else 0,  # the summary is taken in as the run goes: memory stays flat
+    )  # fmt: skip
     summary = metrics.summarize(ep)
     for sink in sinks:
         sink.close(summary)

@@ -57,7 +57,8 @@ _speed_filter = numba.njit(cache=True)(laws.speed_filter)
     21, 31
 )
 I_WHEEL_Q, I_WHEEL_V, I_WHEEL_B, I_ACT = 31, 33, 35, 37  # pairs
-N_IP = 39
+I_KPUSH_PERIOD = 39
+N_IP = 40
 (F_DT, F_R, F_D, F_TAUMAX, F_FALL, F_TH0, F_THRATE, F_ALD, F_VD, F_C1, F_C2, F_C3, F_C4, F_LEAK, F_RADIUS) = range(15)
 (F_M11_0, F_K, F_A, F_ML, F_KV, F_WF, F_AMAX, F_LQR_M11, F_KP, F_KD, F_PAY, F_PUSH_F, F_KICK_F) = range(15, 28)
 (F_SENS_T, F_SENS_DUR, F_BIAS_T, F_BIAS_G, F_BIAS_P, F_MOTOR_T, F_MOTOR_F, F_RATE_T, F_RATE_HZ) = range(28, 37)
@@ -144,9 +145,12 @@ def _block(
         for which in range(2):
             k_on = ip[I_KPUSH_ON] if which == 0 else ip[I_KKICK_ON]
             k_off = ip[I_KPUSH_OFF] if which == 0 else ip[I_KKICK_OFF]
-            if k != k_on and k != k_off:
+            kk = k
+            if which == 0 and ip[I_KPUSH_PERIOD] > 0 and k >= k_on >= 0:  # a push repeated every period
+                kk = k_on + (k - k_on) % ip[I_KPUSH_PERIOD]
+            if kk != k_on and kk != k_off:
                 continue
-            force = (fp[F_PUSH_F] if which == 0 else fp[F_KICK_F]) if k == k_on else 0.0
+            force = (fp[F_PUSH_F] if which == 0 else fp[F_KICK_F]) if kk == k_on else 0.0
             lateral = which == 1 and ip[I_KICK_LAT] == 1
             if plant == PLANT_MUJOCO:
                 heading = (st[S_YAW_PREV] + st[S_TURNS]) + (math.pi / 2 if lateral else 0.0)
@@ -298,7 +302,7 @@ def _block(
         if ip[I_MOTOR] == 1 and t >= fp[F_MOTOR_T]:
             applied_l, applied_r = faults.motor_output(ip[I_MOTOR_LEFT] == 1, fp[F_MOTOR_F], applied_l, applied_r)
         # Record (runner.run_episode's row layout).
-        row = buf[k]
+        row = buf[k - k0]  # the buffers hold one block
         row[0], row[1], row[2], row[3], row[4], row[5] = zeta0, zeta1, zeta2, zd0, zd1, zd2
         row[6], row[7], row[8], row[9], row[10], row[11] = th_hat, s_hat, a_hat, om_hat, v_hat, ad_hat
         row[12], row[13], row[14], row[15], row[16], row[17] = th_ref[0], th_ref[1], th_ref[2], al_ref[0], 0.0, 0.0
@@ -308,7 +312,7 @@ def _block(
             row[25 + j] = x[j]
         every = ip[I_RECORD_EVERY]
         if every and k % every == 0:
-            e = extra[k]
+            e = extra[k - k0]
             for j in range(SENSOR_SIZE):
                 e[j] = y[j]
             if plant == PLANT_MUJOCO:
@@ -431,6 +435,7 @@ class Compiled:
             ip[I_KPUSH_ON] = int(round(scenario.push["t_s"] / dt))
             ip[I_KPUSH_OFF] = ip[I_KPUSH_ON] + max(1, int(round(scenario.push["duration_s"] / dt)))
             fp[F_PUSH_F] = scenario.push["force_n"]
+            ip[I_KPUSH_PERIOD] = int(round(scenario.push["period_s"] / dt))
         f = fault_set
         if f.kick:
             ip[I_KKICK_ON] = int(round(f.kick["t_s"] / dt))

@@ -348,7 +348,7 @@ class FoxgloveSink:
         """(values, log times in ns) of the block's logged rows: one matrix of every value, whose
         columns the encoder's plan indexes (made from the first block)."""
         first = start + (-start) % self.log_every
-        sl = slice(first, stop, self.log_every)
+        sl = slice(first - start, stop - start, self.log_every)  # rec's row 0 is step start
         ns = np.arange(first, stop, self.log_every, dtype=np.int64) * int(round(self.dt * 1e9))
         n = len(ns)
         if n == 0:

@@ -36,14 +36,109 @@ def time_to_converge(ep: Episode) -> float | None:
     return 0.0 if len(outside) == 0 else float(ep.t[outside[-1] + 1])
 
 
+class Running:
+    """The figures of summarize_arrays(), taken in block by block as the episode runs, so a run of any
+    length needs none of its arrays (runner.run_episode feeds it). Same definitions as
+    summarize_arrays; tests/test_runner_memory.py checks the two agree."""
+
+    def __init__(self, dt: float):
+        self.dt = dt
+        self.n = 0
+        self.max_tilt_deg = -math.inf
+        self.late_n = 0
+        self.late_tilt_sq = self.late_heading_sq = 0.0
+        self.torque_peak = 0.0
+        self.torque_sq = 0.0
+        self.saturated_steps = 0
+        self.est_err_sq = np.zeros(6)
+        self.last_outside = -1  # last step outside the tolerances
+        self.last_inside = False
+        self.final_truth = np.full(6, np.nan)
+        self.final_estimates = None
+
+    def update(self, rec: dict, k0: int) -> None:
+        """Take in the block of steps k0, k0 + 1, ... (rec: the runner's arrays of that block)."""
+        truth = rec["truth"]
+        m = len(truth)
+        if m == 0:
+            return
+        t = (k0 + np.arange(m)) * self.dt
+        tilt_deg = np.degrees(truth[:, 2])
+        heading_err = truth[:, 0] - rec["reference"][:, 0]
+        inside = (np.abs(tilt_deg) < TILT_TOL_DEG) & (np.abs(heading_err) < HEADING_TOL_RAD)
+        outside = np.flatnonzero(~inside)
+        if len(outside):
+            self.last_outside = k0 + int(outside[-1])
+        self.last_inside = bool(inside[-1])
+        late = t >= 10.0
+        self.late_n += int(late.sum())
+        self.late_tilt_sq += float(np.sum(np.square(tilt_deg[late])))
+        self.late_heading_sq += float(np.sum(np.square(heading_err[late])))
+        self.max_tilt_deg = float(np.maximum(self.max_tilt_deg, np.abs(tilt_deg).max()))  # NaN stays NaN
+        tau = rec["tau_wheels"]
+        self.torque_peak = float(np.maximum(self.torque_peak, np.abs(tau).max()))
+        self.torque_sq += float(np.sum(np.square(tau)))
+        self.saturated_steps += int((rec["saturated"] > 0.5).any(axis=1).sum())
+        self.est_err_sq += np.sum(np.square(rec["estimate"] - truth), axis=0)
+        self.final_truth = truth[-1].copy()
+        self.final_estimates = rec["estimates"][-1].copy()
+        self.n += m
+
+    def result(self, ep: Episode) -> dict:
+        """summarize()'s dict, for the episode the blocks came from."""
+        n = self.n
+        t_c = None
+        if ep.status == "ok" and n and self.last_inside:
+            t_c = (self.last_outside + 1) * self.dt if self.last_outside >= 0 else 0.0
+
+        def rms(sq, count):
+            return math.sqrt(sq / count) if count else float("nan")
+
+        return _summary(
+            ep,
+            t_c,
+            max_tilt=self.max_tilt_deg if n else float("nan"),
+            rms_tilt_late=rms(self.late_tilt_sq, self.late_n),
+            rms_heading_late=rms(self.late_heading_sq, self.late_n),
+            peak=self.torque_peak,
+            rms_torque=rms(self.torque_sq, 2 * n),
+            saturation=self.saturated_steps / n if n else 0.0,
+            est_rms=[rms(v, n) for v in self.est_err_sq],
+            final=self.final_truth,
+            final_estimates=self.final_estimates if n else None,
+        )
+
+
 def summarize(ep: Episode) -> dict:
-    """All headline metrics of one episode (JSON-ready)."""
+    """All headline metrics of one episode (JSON-ready): as the runner took them in, or from the
+    episode's arrays when it has no running summary."""
+    return ep.running.result(ep) if ep.running is not None else summarize_arrays(ep)
+
+
+def summarize_arrays(ep: Episode) -> dict:
+    """All headline metrics of one episode, from its arrays (every step)."""
     t_c = time_to_converge(ep)
     tilt_deg = np.degrees(ep.truth[:, 2])
     heading_err = ep.truth[:, 0] - ep.reference[:, 0]
     late = ep.t >= 10.0
     est_err = ep.estimate - ep.truth
-    final = ep.truth[-1] if ep.n else np.full(6, np.nan)
+    return _summary(
+        ep,
+        t_c,
+        max_tilt=float(np.abs(tilt_deg).max()) if ep.n else float("nan"),
+        rms_tilt_late=_rms(tilt_deg[late]),
+        rms_heading_late=_rms(heading_err[late]),
+        peak=float(np.abs(ep.tau_wheels).max()) if ep.n else 0.0,
+        rms_torque=_rms(ep.tau_wheels.ravel()),
+        saturation=float(ep.saturated.any(axis=1).mean()) if ep.n else 0.0,
+        est_rms=[_rms(est_err[:, i]) for i in range(6)],
+        final=ep.truth[-1] if ep.n else np.full(6, np.nan),
+        final_estimates=ep.estimates[-1] if ep.n else None,
+    )
+
+
+def _summary(ep, t_c, *, max_tilt, rms_tilt_late, rms_heading_late, peak, rms_torque, saturation, est_rms, final,
+             final_estimates) -> dict:  # fmt: skip
     omega_end, v_end = final[3], final[4]
     return {
         "scenario": ep.scenario,
@@ -55,14 +150,16 @@ def summarize(ep: Episode) -> dict:
         "t_end_s": ep.t_end_s,
         "converged": t_c is not None and t_c <= CONVERGE_BY_S,
         "t_converge_s": t_c,
-        "max_abs_tilt_deg": float(np.abs(tilt_deg).max()) if ep.n else float("nan"),
-        "rms_tilt_deg_after_10s": _rms(tilt_deg[late]),
-        "rms_heading_err_rad_after_10s": _rms(heading_err[late]),
-        "peak_wheel_torque_nm": float(np.abs(ep.tau_wheels).max()) if ep.n else 0.0,
-        "rms_wheel_torque_nm": _rms(ep.tau_wheels.ravel()),
-        "saturation_fraction": float(ep.saturated.any(axis=1).mean()) if ep.n else 0.0,
-        "estimator_rms_err": {name: _rms(est_err[:, i]) for i, name in enumerate(STATE_NAMES)},
-        "final_estimates": {name: float(v) for name, v in zip(ep.estimate_names, ep.estimates[-1])} if ep.n else {},
+        "max_abs_tilt_deg": max_tilt,
+        "rms_tilt_deg_after_10s": rms_tilt_late,
+        "rms_heading_err_rad_after_10s": rms_heading_late,
+        "peak_wheel_torque_nm": peak,
+        "rms_wheel_torque_nm": rms_torque,
+        "saturation_fraction": saturation,
+        "estimator_rms_err": dict(zip(STATE_NAMES, est_rms)),
+        "final_estimates": {}
+        if final_estimates is None
+        else {n: float(v) for n, v in zip(ep.estimate_names, final_estimates)},
         "final_speed_m_s": float(v_end),
         "final_distance_m": float(final[1]),
         "turn_radius_m": float(abs(v_end / omega_end)) if abs(omega_end) > 1e-6 else math.inf,

@@ -172,8 +172,8 @@ class RerunSink:
         log_static(rec, shapes)
 
     def block(self, rec_arrays: dict, start: int, stop: int) -> None:
-        """Send rows [start, stop)."""
-        a = {k: v[start:stop] for k, v in rec_arrays.items()}
+        """Send steps [start, stop) (rec_arrays' rows)."""
+        a = dict(rec_arrays)
         a["t"] = np.arange(start, stop) * self.dt
         a["estimate_names"] = self.names
         a["true_estimates"] = self.truth

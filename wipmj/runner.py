@@ -1,8 +1,10 @@
 """Episode runner: plant -> sensors -> estimator -> controller -> mixer -> plant.
 
-Everything is recorded into preallocated arrays at the physics rate; nothing is
-encoded or logged inside the loop.  The controller runs at control_rate_hz
-(default: the physics rate) with a zero-order hold in between.
+Each step is recorded into a buffer of one block (BLOCK_S of simulated time); nothing is encoded
+or logged inside the loop. At the end of each block the sinks get it, the running summary takes
+it in, and the kept arrays copy it (as many samples as the caller asks for), then the buffer is
+reused: memory does not grow with the duration. The controller runs at control_rate_hz (default:
+the physics rate) with a zero-order hold in between.
 """
 
 from __future__ import annotations
@@ -48,10 +50,17 @@ class Episode:
     controller: str
     scenario: str
     error: str = ""  # why a controller's exception ended the episode (status "error")
+    steps: int = -1  # physics steps simulated (-1: as many as samples); the arrays may hold fewer
+    running: object = None  # metrics.Running: the summary taken in block by block as the episode ran
 
     @property
     def n(self) -> int:
+        """Samples in the arrays (every step, unless the caller kept fewer or none)."""
         return len(self.t)
+
+    @property
+    def n_steps(self) -> int:
+        return self.n if self.steps < 0 else self.steps
 
 
 class _catch_sigint:
@@ -75,19 +84,28 @@ class _catch_sigint:
 
 
 BLOCK_S = 0.25  # sinks receive the recorded arrays in blocks of this much simulated time
+# The arrays an Episode keeps at most (every step up to this, every m-th step beyond): 2e6
+# samples are ~0.5 GB (~1 GB with the sensor and MuJoCo columns a logging run records).
+MAX_KEPT_SAMPLES = 2_000_000
 
 
 ENGINES = ("auto", "compiled", "python")
 _NO_EXTRAS = np.zeros((1, SENSOR_SIZE + 19))  # what the compiled loop gets when nothing records the extras
 
 
-def run_episode(plant: Plant, controller, scenario: Scenario, progress=None, sinks=(), engine: str = "auto") -> Episode:
+def run_episode(
+    plant: Plant, controller, scenario: Scenario, progress=None, sinks=(), engine: str = "auto",
+    keep: int = MAX_KEPT_SAMPLES,
+) -> Episode:  # fmt: skip
     """Run one closed-loop episode; a fall or non-finite state ends it early with that status.
 
-    Each sink's ``block(rec, start, stop)`` gets the recorded arrays every BLOCK_S of
-    simulated time (encoding happens there, off the per-step path) and once more at the end.
-    Ctrl-C ends the episode as "interrupted" after the last complete step (compiled engine:
-    after the last complete block).
+    Each sink's ``block(rec, start, stop)`` gets the recorded arrays of steps [start, stop)
+    (row 0 is step start) every BLOCK_S of simulated time (encoding happens there, off the
+    per-step path) and once more at the end; the arrays are reused after the call. The
+    summary (metrics.summarize) is computed as the episode runs; the Episode's arrays hold at
+    most `keep` samples (every step if the episode has no more, else every m-th), none for
+    keep=0, so memory stays constant at any duration. Ctrl-C ends the episode as "interrupted"
+    after the last complete step (compiled engine: after the last complete block).
 
     engine: "python" runs the loop below, the readable reference; "compiled" runs the same
     steps in wipmj.engine (built-in controllers only); "auto" picks compiled when it can.
@@ -105,18 +123,19 @@ def run_episode(plant: Plant, controller, scenario: Scenario, progress=None, sin
         plant.set_friction(scenario.friction)
     # Sensors, contact forces and MuJoCo coordinates are only for logs: recorded on the steps a sink logs.
     record_every = math.gcd(*(getattr(s, "log_every", 1) for s in sinks)) if sinks else 0
-    buf, extra_buf, rec = _record_buffers(n, len(controller.state_names), record_every)
     block = max(1, int(round(BLOCK_S / dt)))
+    buf, extra_buf, rec = _record_buffers(block, len(controller.state_names), record_every)
+    collect = _Collector(rec, sinks, dt, n, keep)
     run = _run_compiled if engine == "compiled" else _run_python
     interrupted = _catch_sigint()
     try:
         status, stop, flushed, x, error = run(
             plant, controller, scenario, p, n, decimation, record_every, sensor_model, faults,
-            buf, extra_buf, rec, sinks, block, progress, interrupted,
+            buf, extra_buf, collect, block, progress, interrupted,
         )  # fmt: skip
     finally:
         interrupted.restore()
-    return _finish(plant, controller, scenario, rec, sinks, status, stop, flushed, x, dt, error)
+    return _finish(plant, controller, scenario, collect, status, stop, flushed, x, dt, error)
 
 
 def _choose_engine(controller, engine: str) -> str:
@@ -146,10 +165,8 @@ def _note_python_engine(name: str) -> None:
 
 
 def _record_buffers(n: int, k_state: int, record_every: int):
-    """(buf, extra_buf, rec): one flat row per step (a single numpy write) and named column views.
-
-    Without a sink that records the extras they are all NaN: one read-only row broadcast over the episode.
-    """
+    """(buf, extra_buf, rec) for n steps (one block): one flat row per step (a single numpy write)
+    and named column views. Without a sink that records the extras they stay NaN."""
     layout = [
         ("truth", 6),
         ("estimate", 6),
@@ -163,7 +180,7 @@ def _record_buffers(n: int, k_state: int, record_every: int):
     extras = [("sensors", SENSOR_SIZE), ("normal_forces", 2), ("qpos", 9), ("qvel", 8)]
     buf = np.full((n, sum(w for _, w in layout)), np.nan)
     width = sum(w for _, w in extras)
-    extra_buf = np.full((n, width), np.nan) if record_every else np.broadcast_to(np.full(width, np.nan), (n, width))
+    extra_buf = np.full((n, width), np.nan)
     rec, col = {}, 0
     for name, w in layout:
         rec[name] = buf[:, col] if name == "lyapunov" else buf[:, col : col + w]
@@ -176,8 +193,8 @@ def _record_buffers(n: int, k_state: int, record_every: int):
 
 
 def _run_python(
-    plant, controller, scenario, p, n, base_decimation, record_every, sensor_model, faults, buf, extra_buf, rec,
-    sinks, block, progress, interrupted,
+    plant, controller, scenario, p, n, base_decimation, record_every, sensor_model, faults, buf, extra_buf, collect,
+    block, progress, interrupted,
 ):  # fmt: skip
     """The reference loop, one physics step at a time; (status, stop, flushed, x)."""
     dt = plant.dt
@@ -195,6 +212,7 @@ def _run_python(
     push = scenario.push
     k_on = int(round(push["t_s"] / dt)) if push else -1
     k_off = k_on + max(1, int(round(push["duration_s"] / dt))) if push else -1
+    k_period = int(round(push["period_s"] / dt)) if push else 0
     status, stop = "ok", n
     tau_cmd = (0.0, 0.0)
     wheels = (0.0, 0.0, False, False)
@@ -209,9 +227,10 @@ def _run_python(
         t = k * dt
         if k == k_payload:
             plant.scale_body_mass(payload["mass_factor"])
-        if k == k_on:
+        k_push = k_on + (k - k_on) % k_period if k_period and k >= k_on else k  # a repeated push: its period's step
+        if k_push == k_on:
             plant.push(push["force_n"])
-        elif k == k_off:
+        elif k_push == k_off:
             plant.push(0.0)
         if faults.kick:
             faults.forces(k, plant)
@@ -255,7 +274,7 @@ def _run_python(
                 wheels = (*faults.delayed(wheels[0], wheels[1]), wheels[2], wheels[3])
         applied = faults.motor_output(t, wheels[0], wheels[1]) if faults.motor else wheels[:2]
         th, al = ref.theta, ref.alpha
-        buf[k] = (
+        buf[k - flushed] = (
             *zeta,
             *zeta_dot,
             *zeta_hat,
@@ -277,13 +296,12 @@ def _run_python(
         )
         if record_every and k % record_every == 0:
             q, qd = plant.generalized()
-            extra_buf[k] = (*y, *plant.wheel_normal_forces(), *q, *qd)
+            extra_buf[k - flushed] = (*y, *plant.wheel_normal_forces(), *q, *qd)
         plant.step(applied[0], applied[1])
         if progress is not None and k % 1000 == 0:
             progress(k, n)
         if k + 1 - flushed >= block:
-            for sink in sinks:
-                sink.block(rec, flushed, k + 1)
+            collect.block(flushed, k + 1)
             flushed = k + 1
     if progress is not None:
         progress(n, n)
@@ -291,8 +309,8 @@ def _run_python(
 
 
 def _run_compiled(
-    plant, controller, scenario, p, n, decimation, record_every, sensor_model, faults, buf, extra_buf, rec,
-    sinks, block, progress, interrupted,
+    plant, controller, scenario, p, n, decimation, record_every, sensor_model, faults, buf, extra_buf, collect,
+    block, progress, interrupted,
 ):  # fmt: skip
     """The loop of run_episode in wipmj.engine, a block of BLOCK_S at a time; (status, stop, flushed, x)."""
     from wipmj import engine, model
@@ -309,8 +327,7 @@ def _run_compiled(
         if code:
             status, stop = ("diverged", "fell")[code - 1], at
             break
-        for sink in sinks:
-            sink.block(rec, k, k1)
+        collect.block(k, k1)
         k = k1
         if progress is not None:
             progress(k, n)
@@ -329,17 +346,49 @@ def _run_compiled(
     return status, stop, flushed, comp.x, ""
 
 
-def _finish(plant, controller, scenario, rec, sinks, status, stop, flushed, x, dt, error="") -> Episode:
-    """Last block to the sinks, and the Episode of the recorded arrays up to stop."""
-    for sink in sinks:
-        if stop > flushed:
-            sink.block(rec, flushed, stop)
+class _Collector:
+    """Where each recorded block goes: the sinks, the running summary, and the kept arrays (a
+    copy of every m-th step, at most `keep` samples in all); then the buffers are reused."""
+
+    def __init__(self, rec: dict, sinks, dt: float, n: int, keep: int):
+        from wipmj.metrics import Running
+
+        self.rec, self.sinks = rec, sinks
+        self.running = Running(dt)
+        self.every = max(1, math.ceil(n / keep)) if keep > 0 else 0
+        self.kept: list[dict] = []
+        self.kept_steps: list[np.ndarray] = []
+
+    def block(self, k0: int, k1: int) -> None:
+        m = k1 - k0
+        view = {name: v[:m] for name, v in self.rec.items()}
+        for sink in self.sinks:
+            sink.block(view, k0, k1)
+        self.running.update(view, k0)
+        if self.every:
+            first = (-k0) % self.every
+            self.kept.append({name: v[first :: self.every].copy() for name, v in view.items()})
+            self.kept_steps.append(np.arange(k0 + first, k1, self.every))
+
+    def arrays(self) -> tuple[np.ndarray, dict]:
+        """(kept step indices, kept arrays) of the whole episode."""
+        if not self.kept:
+            return np.zeros(0, dtype=np.int64), {name: v[:0].copy() for name, v in self.rec.items()}
+        steps = np.concatenate(self.kept_steps)
+        return steps, {name: np.concatenate([b[name] for b in self.kept]) for name in self.rec}
+
+
+def _finish(plant, controller, scenario, collect, status, stop, flushed, x, dt, error="") -> Episode:
+    """Last block to the sinks, and the Episode: the running summary and the kept arrays."""
+    if stop > flushed:
+        collect.block(flushed, stop)
     if status == "ok" and not np.all(np.isfinite(x)):
         status = "diverged"
-    rec["saturated"] = rec["saturated"] > 0.5
+    steps, arrays = collect.arrays()
+    arrays["saturated"] = arrays["saturated"] > 0.5
     return Episode(
-        t=np.arange(stop) * dt,
-        **{key: value[:stop] for key, value in rec.items()},
+        t=steps * dt,
+        **arrays,
         estimate_names=tuple(controller.state_names),
         status=status,
         t_end_s=stop * dt,
@@ -347,4 +396,6 @@ def _finish(plant, controller, scenario, rec, sinks, status, stop, flushed, x, d
         controller=controller.name,
         scenario=scenario.name,
         error=error,
+        steps=stop,
+        running=collect.running,
     )

@@ -52,7 +52,8 @@ SCHEMA: dict[str, dict[str, tuple[str, object]]] = {
     },
     "ground": {"friction": ("pos", 0.0)},
     "payload": {"t_s": ("nonneg", 0.0), "mass_factor": ("pos", 1.0)},
-    "push": {"t_s": ("nonneg", 0.0), "duration_s": ("pos", 0.1), "force_n": ("real", 0.0)},
+    # period_s > 0 repeats the push every period_s from t_s on (a soak run's disturbances); 0: once.
+    "push": {"t_s": ("nonneg", 0.0), "duration_s": ("pos", 0.1), "force_n": ("real", 0.0), "period_s": ("nonneg", 0.0)},
     # Faults (docs/faults.md): sensor dropout/freeze, IMU bias step, a weak or dead motor, actuator delay,
     # control-rate drop, a kick (optionally lateral, while turning), a step in the ground.
     "sensor_fault": {"t_s": ("nonneg", 0.0), "duration_s": ("pos", 0.5), "mode": ("sensor_mode", "freeze")},
@@ -204,6 +205,11 @@ def parse(text: str, source: str = "<scenario>") -> Scenario:
     ground = _section(doc, "ground", source)
     sensors = SensorNoise(**noise, seed=run["seed"])
     payload, push = _section(doc, "payload", source), _section(doc, "push", source)
+    if push and 0 < push["period_s"] <= push["duration_s"]:
+        raise ScenarioError(
+            f"{source}: [push] period_s = {push['period_s']:g}: expected 0 (once) or more than duration_s = "
+            f"{push['duration_s']:g}"
+        )
     faults = {k: v for k in FAULT_SECTIONS if (v := _section(doc, k, source)) is not None}
     friction = ground["friction"] if ground else None
     return Scenario(
