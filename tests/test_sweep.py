@@ -181,3 +181,55 @@ def test_a_lost_worker_is_survived_and_every_episode_is_written_once(tmp_path, m
             rows[name] = sorted((r["index"], r["t_converge_s"], r["max_abs_tilt_deg"]) for r in csv.DictReader(f))
     assert [r[0] for r in rows["b"]] == [str(i) for i in range(6)]  # every episode exactly once
     assert rows["a"] == rows["b"] and disturbed["success_rate"] == undisturbed["success_rate"]
+
+
+def test_a_full_disk_mid_row_is_one_line_and_resume_completes_the_csv(tmp_path, monkeypatch, capsys):
+    # The CSV's file fails with ENOSPC once 700 bytes are written, in the middle of a row, as a
+    # full disk does; the rows before it stay, the cut row is dropped, --resume finishes the sweep.
+    import builtins
+    import errno
+
+    sc = tmp_path / "short.toml"
+    sc.write_text(SHORT)
+    base = ["sweep", str(sc), "--n", "8", "--vary", "alpha0_deg=uniform:0,20", "--chunk", "2", "--jobs", "1"]
+    base += ["--worst", "0"]
+    assert main([*base, "--out", str(tmp_path / "full")]) == 0
+    real_open = builtins.open
+
+    class Filling:
+        def __init__(self, f):
+            self.f, self.written = f, 0
+
+        def write(self, s):
+            if self.written + len(s) > 700:
+                self.f.write(s[: 700 - self.written])  # what fits reaches the disk
+                self.f.flush()
+                raise OSError(errno.ENOSPC, "No space left on device")
+            self.written += len(s)
+            return self.f.write(s)
+
+        def __getattr__(self, name):
+            return getattr(self.f, name)
+
+        def __enter__(self):
+            return self
+
+        def __exit__(self, *exc):
+            self.f.close()
+
+    def full_disk_open(path, mode="r", *args, **kwargs):
+        f = real_open(path, mode, *args, **kwargs)
+        return Filling(f) if str(path).endswith("episodes.csv") and "w" in mode else f
+
+    monkeypatch.setattr(sweep, "open", full_disk_open, raising=False)
+    part = tmp_path / "part"
+    assert main([*base, "--out", str(part)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == f"wipmj sweep: error: cannot write {part / 'episodes.csv'}: No space left on device (errno 28)"
+    data = (part / "episodes.csv").read_bytes()
+    assert len(data) == 700 and not data.endswith(b"\n")  # cut in the middle of a row
+    kept = len(sweep.read_done(part / "episodes.csv"))
+    assert 0 < kept < 8
+    monkeypatch.undo()
+    assert main([*base, "--out", str(part), "--resume"]) == 0
+    assert strip(rows(part / "episodes.csv")) == strip(rows(tmp_path / "full" / "episodes.csv"))

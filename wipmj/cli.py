@@ -713,9 +713,8 @@ def main(argv: list[str] | None = None) -> int:
     from wipmj.engine import EngineError
     from wipmj.mcaplog import LiveError, LogError
     from wipmj.model import ModelError
-    from wipmj.output import OutputError
+    from wipmj.output import OutputError, RerunError
     from wipmj.plugins import PluginError
-    from wipmj.rerun_view import RerunError
     from wipmj.scenario import ScenarioError
     from wipmj.sweep import SweepError
     from wipmj.validate import ValidateError

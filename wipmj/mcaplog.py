@@ -33,7 +33,12 @@ from wipmj.output import OutputError, writing
 from wipmj.protowire import Encoder, Field, file_descriptor_set, message_class
 
 MAGIC = b"\x89MCAP0\r\n"
-CHUNK_BYTES = 8 * 1024 * 1024  # a block is one chunk (block() flushes); the limit only splits a larger block
+CHUNK_BYTES = 8 * 1024 * 1024  # chunks end after CHUNK_ROWS; the size limit only splits a larger one
+# A chunk ends once it holds this many logged steps (whole runner blocks): 0.25 s of simulated time
+# at the full rate, 25 s at 10 Hz. A kill loses at most the chunk being filled; the writer keeps one
+# index entry per chunk in memory until the file ends, so chunks this size keep a day-long log's
+# index small.
+CHUNK_ROWS = 250
 QUEUE = 2  # blocks handed to the writer thread and not yet written
 FORMAT = "2"  # 1: JSON channels, one foxglove.FrameTransform per frame (wipmj 0.1); 2: protobuf
 
@@ -199,6 +204,7 @@ class FoxgloveSink:
         self._file = self._writer = None
         self._closed = False
         self._wall0 = None
+        self._unflushed = 0
         self._queue: queue.Queue = queue.Queue(QUEUE)
         self._thread_error: BaseException | None = None
         self._thread = threading.Thread(target=self._drain, name="wipmj-log-writer", daemon=True)
@@ -341,8 +347,10 @@ class FoxgloveSink:
             log = self._channels[topic].base.log  # the native call under Channel.log (bytes only: half the cost)
             for msg, stamp in zip(msgs, stamps):
                 log(msg, stamp, None)
-        if self._writer is not None:
-            self._writer.flush()  # the block's chunk is on disk: a kill from here on loses only later blocks
+        self._unflushed += len(stamps)
+        if self._writer is not None and self._unflushed >= CHUNK_ROWS:
+            self._writer.flush()  # the chunk is on disk: a kill from here on loses only later rows
+            self._unflushed = 0
 
     def _block(self, rec: dict, start: int, stop: int):
         """(values, log times in ns) of the block's logged rows: one matrix of every value, whose

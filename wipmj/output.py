@@ -14,6 +14,11 @@ class OutputError(ValueError):
     """A result file that cannot be written (disk full, no permission, read-only): one line, exit 2."""
 
 
+class RerunError(ValueError):
+    """The Rerun viewer or output could not be opened (here, not in rerun_view: the CLI names it
+    without importing rerun-sdk, which a run that does not use it should not load)."""
+
+
 class writing:
     """Context manager: an OSError while writing `path` becomes an OutputError naming the file."""
 

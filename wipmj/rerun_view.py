@@ -12,6 +12,7 @@ import rerun as rr
 import rerun.blueprint as rrb
 
 from wipmj.geometry import quat_about_y
+from wipmj.output import RerunError
 
 TIMELINE = "sim_time"
 
@@ -156,10 +157,6 @@ def open_stream(app_id: str, rrd: str | None = None, spawn: bool = False, connec
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         raise RerunError(f"cannot open the Rerun output: {first} (--rrd FILE saves without a viewer)") from None
     return rec
-
-
-class RerunError(ValueError):
-    """The Rerun viewer or output could not be opened."""
 
 
 class RerunSink:

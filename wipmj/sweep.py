@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import concurrent.futures
 import csv
+import io
 import itertools
 import math
 import os
@@ -159,11 +160,21 @@ def _rows(result: dict) -> list[dict]:
 
 
 def read_done(csv_path: Path) -> dict[int, dict]:
-    """Episodes already in episodes.csv (for --resume)."""
+    """Episodes already in episodes.csv (for --resume); a last row cut short (a kill, a full disk
+    mid-write) is not one of them."""
     if not csv_path.exists():
         return {}
     with open(csv_path, newline="") as f:
-        return {int(r["index"]): r for r in csv.DictReader(f)}
+        text = f.read()
+    complete = text[: text.rfind("\n") + 1]  # rows end with a newline: what follows the last one is cut
+    return {int(r["index"]): r for r in csv.DictReader(io.StringIO(complete))}
+
+
+def _drop_cut_row(csv_path: Path) -> None:
+    """Truncate episodes.csv after its last complete row, so appended rows start on a line of their own."""
+    with open(csv_path, "rb+") as f:
+        data = f.read()
+        f.truncate(data.rfind(b"\n") + 1)
 
 
 def run_sweep(
@@ -198,6 +209,9 @@ def run_sweep(
         for c in range(math.ceil(len(todo) / chunk))
     ]
     new_file = not csv_path.exists() or not resume
+    if not new_file:
+        with writing(csv_path):
+            _drop_cut_row(csv_path)
     start = time.time()
     executor, client = make_executor(executor_spec, jobs)
     shown = progress_bar(len(todo), f"sweep {scenario_name}", enabled=progress is not None and progress is not False)
