@@ -17,7 +17,7 @@ import time
 
 import mujoco
 
-from wipmj import catalog, metrics, model, plants
+from wipmj import catalog, metrics, model, plants, plugins
 from wipmj.runner import run_episode
 from wipmj.scenario import Scenario
 
@@ -67,9 +67,9 @@ def _copy(m: mujoco.MjModel) -> mujoco.MjModel:
 def make_variant_controller(name: str, p, scenario: Scenario, v: Variant):
     """The controller an episode of this variant uses (tilt gains scaled by gain_scale)."""
     overrides = dict(scenario.controller)
-    if name == "lqr" and (v.gain_scale != 1.0 or v.initial_fraction is not None):
+    if (name == "lqr" or plugins.is_plugin(name)) and (v.gain_scale != 1.0 or v.initial_fraction is not None):
         raise BatchError(
-            "gain_scale and initial_fraction act on the backstepping tilt gains and estimates; LQR has neither"
+            f"gain_scale and initial_fraction act on the backstepping tilt gains and estimates; {name} has neither"
         )
     if v.gain_scale != 1.0:
         base = catalog.backstepping_config(name, overrides)
@@ -91,7 +91,7 @@ def variant_scenario(scenario: Scenario, v: Variant) -> Scenario:
 
 def check_supported(scenario: Scenario, controller: str) -> None:
     """Raise BatchError for a controller the batch cannot build (every scenario is supported)."""
-    if controller not in catalog.CONTROLLERS:
+    if controller not in catalog.CONTROLLERS and not plugins.is_plugin(controller):
         raise BatchError(f"unknown controller {controller!r}; available: {', '.join(catalog.CONTROLLERS)}")
 
 
@@ -103,7 +103,8 @@ def variant_episode(base: mujoco.MjModel, scenario: Scenario, controller: str, v
 
 def _one(scenario: Scenario, controller: str, base: mujoco.MjModel, v: Variant) -> dict:
     plant, ctrl, sc = variant_episode(base, scenario, controller, v)
-    return metrics.summarize(run_episode(plant, ctrl, sc, engine="compiled", keep=0))  # the summary alone
+    # The summary alone; a plugin runs on the Python engine (auto), a built-in compiled.
+    return metrics.summarize(run_episode(plant, ctrl, sc, engine="auto", keep=0))
 
 
 def run_batch(

@@ -57,6 +57,14 @@ def make_controller(name: str, p: WipParams, overrides: dict | None = None):
         return plugins.load(name, p, overrides)
     if name not in DESCRIPTIONS:
         raise ValueError(f"unknown controller {name!r}; available: {', '.join(CONTROLLERS)}")
+    from wipmj.scenario import SCHEMA, ScenarioError
+
+    unknown = sorted(set(overrides or {}) - set(SCHEMA["controller"]))
+    if unknown:
+        raise ScenarioError(
+            f"[controller] {', '.join(unknown)}: not a setting of {name} (accepted: {', '.join(SCHEMA['controller'])}; "
+            "other keys are for a plugin controller)"
+        )
     if name == "lqr":
         A, B = linearise_forward_tilt(p)
         return Lqr(A, B, p.m11_upright, name=name)

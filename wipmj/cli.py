@@ -254,7 +254,9 @@ def cmd_validate(args) -> int:
         return cmd_claims(args)
     if args.suite not in validate.SUITES:
         raise UsageError(f"unknown suite {args.suite!r}; available: {', '.join(validate.SUITES)}, claims")
-    known = validate.case_names(args.suite)
+    for spec in args.controller or []:
+        _check_controller(spec)
+    known = validate.case_names(args.suite, args.controller)
     for case in args.case or []:
         if case not in known:
             raise UsageError(f"unknown case {case!r} in suite {args.suite!r}; available: {', '.join(known)}")
@@ -279,6 +281,7 @@ def cmd_validate(args) -> int:
             args.duration,
             resume=args.resume,
             engine=args.engine,
+            controllers=args.controller,
         )
     except KeyboardInterrupt:
         kept = len(list((out / "episodes").glob("*.npz")))
@@ -305,6 +308,8 @@ def cmd_validate(args) -> int:
             case["figure"] = f"figures/{name}"
     plot_gaps(report, out / "gaps.png")
     table = validate.table(report)
+    side_by_side = validate.by_controller(report)
+    table += f"\n\n{side_by_side}" if side_by_side else ""
     return _write_report(out, json_path, report, validate.markdown(report), table, f"; logs in {out / 'logs'}")
 
 
@@ -324,11 +329,10 @@ def cmd_bench(args) -> int:
 
 
 def cmd_sweep(args) -> int:
-    from wipmj import batch, catalog, scenario, sweep
+    from wipmj import batch, scenario, sweep
 
     sc = scenario.load(args.scenario)
-    if args.controller not in catalog.CONTROLLERS:
-        raise UsageError(f"unknown controller {args.controller!r}; available: {', '.join(catalog.CONTROLLERS)}")
+    _check_controller(args.controller)
     if args.jobs < 1 or args.chunk < 1 or args.worst < 0:
         raise UsageError("--jobs and --chunk must be integers >= 1, --worst >= 0")
     specs = dict(sweep.parse_spec(v) for v in args.vary or [])
@@ -414,6 +418,19 @@ def cmd_sweep(args) -> int:
         f"worst traces in {worst_dir}"
     )
     return EXIT_OK
+
+
+def _check_controller(spec: str) -> None:
+    """UsageError for an unknown built-in name; a plugin is loaded once here, so a broken one is one
+    line before any work (PluginError)."""
+    from wipmj import catalog, model, plugins
+
+    if plugins.is_plugin(spec):
+        plugins.load(spec, model.extract_params(model.load_model()), {})
+    elif spec not in catalog.CONTROLLERS:
+        raise UsageError(
+            f"unknown controller {spec!r}; available: {', '.join(catalog.CONTROLLERS)} or a plugin FILE.py:NAME"
+        )
 
 
 def _trace_episode(sc, controller, model_path, params, path):
@@ -589,7 +606,9 @@ def _add_validate(sub) -> None:
         "check the closed-loop claims and the model-vs-physics gap against docs/validation.md, and write "
         "report.json, report.md, figures and the MCAP log of every episode to --out.",
         epilog="Exit codes: 0 all checks passed, 1 a check failed, 2 usage or input error.\n"
-        "example: wipmj validate --suite claims --out claims-out --json claims.json",
+        "example: wipmj validate --suite claims --out claims-out --json claims.json\n"
+        "example: wipmj validate --suite paper --controller backstepping --controller lqr "
+        "--controller examples/pd_balancer.py:PDBalancer",
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     va.add_argument(
@@ -604,6 +623,13 @@ def _add_validate(sub) -> None:
         action="append",
         metavar="SCENARIO/CONTROLLER",
         help="run only this case (repeatable); with --suite claims, a claim id such as theorem1-lyapunov",
+    )
+    va.add_argument(
+        "--controller",
+        action="append",
+        metavar="NAME",
+        help="run the suite's scenarios with this controller instead of the suite's (repeatable: the report "
+        "compares them side by side); a built-in name or your own FILE.py:NAME / package.module:NAME",
     )
     va.add_argument("--model", metavar="PATH", help="MJCF file (default: models/wip.xml)")
     va.add_argument("--out", default="validate-out", metavar="DIR", help="report directory (default: validate-out)")

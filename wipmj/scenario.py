@@ -177,12 +177,20 @@ def _section(doc: dict, section: str, source: str) -> dict | None:
         raise ScenarioError(f"{source}: '{section}' = {raw!r}: expected a table [{section}]")
     out = {}
     for key, value in raw.items():
+        if key not in spec and section == "controller":  # a plugin's own setting: checked when it is built
+            if not isinstance(value, (bool, int, float, str)):
+                raise ScenarioError(
+                    f"{source}: 'controller.{key}' = {value!r}: expected a number, true/false or a string"
+                )
+            out[key] = value
+            continue
         if key not in spec:
             raise ScenarioError(
                 f"{source}: unknown key '{prefix}{key}' (accepted in [{section or 'top level'}]: {', '.join(spec)})"
             )
         out[key] = _check_value(f"{source}: '{prefix}{key}'", spec[key][0], value)
-    return {k: out.get(k, default) for k, (_, default) in spec.items() if k in out or default is not None}
+    known = {k: out.get(k, default) for k, (_, default) in spec.items() if k in out or default is not None}
+    return {**known, **{k: v for k, v in out.items() if k not in spec}}
 
 
 def parse(text: str, source: str = "<scenario>") -> Scenario:

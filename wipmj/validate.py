@@ -9,6 +9,7 @@ import hashlib
 import json
 import math
 import os
+import re
 import sys
 import time
 import zipfile
@@ -254,18 +255,32 @@ def run_one(task: dict) -> dict:
         return {"task": task, "episode": None, "summary": None, "error": f"{type(exc).__name__}: {exc}"}
 
 
-def plan(suite: str, cases: list[str] | None) -> list[tuple[str, str]]:
-    """The (scenario, controller) cases of a suite, optionally filtered by 'scenario/controller' names."""
-    all_cases = [(s, c) for s, ctrls in SUITES[suite].items() for c in ctrls]
+def controller_label(spec: str) -> str:
+    """How a controller appears in case names and reports: a built-in's name, or a plugin's file
+    name (or module) and NAME, e.g. pd_balancer.py:PDBalancer."""
+    target, sep, name = spec.rpartition(":")
+    return f"{Path(target).name}:{name}" if sep else spec
+
+
+def plan(suite: str, cases: list[str] | None, controllers: list[str] | None = None) -> list[tuple[str, str]]:
+    """The (scenario, controller spec) cases of a suite, each scenario with the suite's controllers
+    or the given ones, optionally filtered by 'scenario/controller' names (controller_label)."""
+    all_cases = [(s, c) for s, ctrls in SUITES[suite].items() for c in (controllers or ctrls)]
     if not cases:
         return all_cases
-    names = {f"{s}/{c}": (s, c) for s, c in all_cases}
+    names = {f"{s}/{controller_label(c)}": (s, c) for s, c in all_cases}
     return [names[c] for c in cases]
 
 
-def case_names(suite: str) -> list[str]:
+def case_names(suite: str, controllers: list[str] | None = None) -> list[str]:
     """Names 'scenario/controller' in a suite."""
-    return [f"{s}/{c}" for s, c in plan(suite, None)]
+    return [f"{s}/{controller_label(c)}" for s, c in plan(suite, None, controllers)]
+
+
+def _stem(scenario_name: str, controller: str, plant: str) -> str:
+    """File name stem of an episode's log and saved arrays (a plugin spec holds / and :)."""
+    label = re.sub(r"[^A-Za-z0-9_.-]", "_", controller_label(controller))
+    return f"{scenario_name}__{label}__{plant}"
 
 
 def run_suite(
@@ -279,6 +294,7 @@ def run_suite(
     progress=sys.stderr,
     resume: bool = False,
     engine: str = "auto",
+    controllers: list[str] | None = None,
 ) -> dict:
     """Run every episode of the suite (in parallel), then build the report dictionary.
 
@@ -289,9 +305,9 @@ def run_suite(
     logs.mkdir(parents=True, exist_ok=True)
     saved.mkdir(exist_ok=True)
     tasks = []
-    for scenario_name, controller in plan(suite, cases):
+    for scenario_name, controller in plan(suite, cases, controllers):
         for plant in PLANTS:
-            stem = f"{scenario_name}__{controller}__{plant}"
+            stem = _stem(scenario_name, controller, plant)
             tasks.append(
                 {
                     "scenario": scenario_name,
@@ -347,7 +363,7 @@ def run_suite(
                     f"fresh pool (retry {attempt}/{MAX_RETRIES})",
                     file=sys.stderr,
                 )
-    report = build_report(suite, plan(suite, cases), results, model, time.time() - start)
+    report = build_report(suite, plan(suite, cases, controllers), results, model, time.time() - start)
     report["resumed_episodes"] = len(tasks) - len(todo)
     return report
 
@@ -358,7 +374,7 @@ def build_report(suite, cases, results, model, elapsed_s) -> dict:
     for scenario_name, controller in cases:
         runs = {p: results[(scenario_name, controller, p)] for p in PLANTS}
         entry = {
-            "name": f"{scenario_name}/{controller}",
+            "name": f"{scenario_name}/{controller_label(controller)}",
             "scenario": scenario_name,
             "controller": controller,
             "plants": {},
@@ -417,7 +433,11 @@ def build_report(suite, cases, results, model, elapsed_s) -> dict:
             "slip_friction": SLIP_FRICTION,
         },
         "cases": report_cases,
-        "_episodes": {f"{s}/{c}/{p}": r["episode"] for (s, c, p), r in results.items() if r["episode"] is not None},
+        "_episodes": {
+            f"{s}/{controller_label(c)}/{p}": r["episode"]
+            for (s, c, p), r in results.items()
+            if r["episode"] is not None
+        },
     }
 
 
@@ -455,6 +475,31 @@ def table(report: dict) -> str:
     return "\n".join(lines)
 
 
+def by_controller(report: dict) -> str:
+    """The controllers side by side, one column each: per scenario and plant, the result of its
+    checks, the convergence time [s] and the peak wheel torque [N m]; "" for a single controller."""
+    controllers = list(dict.fromkeys(controller_label(c["controller"]) for c in report["cases"]))
+    if len(controllers) < 2:
+        return ""
+    cells: dict[tuple[str, str], dict[str, str]] = {}
+    for case in report["cases"]:
+        label = controller_label(case["controller"])
+        for p in PLANTS:
+            m = case["plants"].get(p) or {}
+            own = [c for c in case["checks"] if c["row"] == p]
+            result = "ERROR" if case["error"] else ("pass" if all(c["passed"] for c in own) else "FAIL")
+            cell = f"{result} {_fmt(m.get('t_converge_s'))} {_fmt(m.get('peak_wheel_torque_nm'), '.1f')}"
+            cells.setdefault((case["scenario"], p), {})[label] = cell
+    width = max(20, *(len(c) + 2 for c in controllers))
+    head = f"{'scenario':16s} {'plant':7s} " + "".join(f"{c:{width}s}" for c in controllers).rstrip()
+    lines = ["controllers side by side: result, t_conv [s], peak |tau| [N m]", head, "-" * len(head)]
+    for (scenario_name, p), row in cells.items():
+        lines.append(
+            (f"{scenario_name:16s} {p:7s} " + "".join(f"{row.get(c, '-'):{width}s}" for c in controllers)).rstrip()
+        )
+    return "\n".join(lines)
+
+
 def markdown(report: dict) -> str:
     """report.md: the table and every failed check with its reason."""
     out = [
@@ -473,6 +518,9 @@ def markdown(report: dict) -> str:
         "```",
         "",
     ]
+    side_by_side = by_controller(report)
+    if side_by_side:
+        out += ["```", side_by_side, "```", ""]
     failed = [(c["name"], k) for c in report["cases"] for k in c["checks"] if not k["passed"]]
     out.append("## Failed checks" if failed else "## Failed checks\n\nNone.")
     for name, k in failed:
