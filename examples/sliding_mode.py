@@ -21,6 +21,7 @@ from the scenario's [controller] table: lam, eta, k, phi, lam_h, eta_h, k_h, phi
 No state. Run:
     wipmj run paper --controller examples/sliding_mode.py:SlidingMode --plant full
 """
+
 import math
 
 import numpy as np
@@ -36,13 +37,16 @@ class SlidingMode:
 
     def __init__(self, params, config):
         self.p = p = params
-        w0 = math.sqrt(p.m23 * p.g / (p.m33 - p.m23 ** 2 / p.m22))
-        get = lambda key, default: float(config.get(key, default))
+        w0 = math.sqrt(p.m23 * p.g / (p.m33 - p.m23**2 / p.m22))
+
+        def get(key, default):
+            return float(config.get(key, default))
+
         self.lam, self.eta = get("lam", 0.5 * w0), get("eta", w0)
-        self.k, self.phi = get("k", 0.2 * w0 ** 2), get("phi", 0.05)
+        self.k, self.phi = get("k", 0.2 * w0**2), get("phi", 0.05)
         self.lam_h, self.eta_h = get("lam_h", 3.0), get("eta_h", 6.0)
         self.k_h, self.phi_h = get("k_h", 1.0), get("phi_h", 0.05)
-        self.b_yaw = p.B * p.D ** 2 / (2 * p.R ** 2)  # hinge friction seen in yaw [N m s/rad]
+        self.b_yaw = p.B * p.D**2 / (2 * p.R**2)  # hinge friction seen in yaw [N m s/rad]
 
     def initial_state(self):
         return np.zeros(0)
@@ -61,10 +65,13 @@ class SlidingMode:
         u = ad2 - self.lam * ea1 - self.k * math.tanh(sig / self.phi) - self.eta * sig
         sa, ca = math.sin(alpha), max(math.cos(alpha), 0.2)
         delta = p.m33 - (p.m23 * ca) ** 2 / p.m22
-        tau2 = p.m22 / (p.m23 * ca) * (p.m23 * p.g * sa - delta * u) - p.m23 * sa * alpha_dot ** 2
+        tau2 = p.m22 / (p.m23 * ca) * (p.m23 * p.g * sa - delta * u) - p.m23 * sa * alpha_dot**2
         # heading
         e, e1 = theta - ref.theta[0], omega - ref.theta[1]
         sig_h = e1 + self.lam_h * e
-        tau1 = p.m11_upright * (ref.theta[2] - self.lam_h * e1 - self.eta_h * sig_h
-                                - self.k_h * math.tanh(sig_h / self.phi_h)) + self.b_yaw * omega
-        return Output((float(tau1), float(tau2)), np.zeros(0), 0.5 * (sig ** 2 + sig_h ** 2))
+        tau1 = (
+            p.m11_upright
+            * (ref.theta[2] - self.lam_h * e1 - self.eta_h * sig_h - self.k_h * math.tanh(sig_h / self.phi_h))
+            + self.b_yaw * omega
+        )
+        return Output((float(tau1), float(tau2)), np.zeros(0), 0.5 * (sig**2 + sig_h**2))
