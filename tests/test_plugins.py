@@ -78,3 +78,50 @@ def test_a_plugin_that_fails_mid_episode_ends_it_as_error_with_the_reason(tmp_pa
     summary = json.loads(out.read_text())
     assert summary["status"] == "error" and reason in summary["error"]
     assert reason in r.stdout
+
+
+def test_validate_compares_plugins_with_the_built_ins_side_by_side(tmp_path, capsys):
+    from wipmj.cli import main
+
+    out = tmp_path / "v"
+    specs = ["examples/pd_balancer.py:PdBalancer", "examples/sliding_mode.py:SlidingMode", "lqr"]
+    args = ["validate", "--suite", "paper", "--duration", "4", "--jobs", "2", "--out", str(out), "--quiet"]
+    code = main([*args, *(a for s in specs for a in ("--controller", s))])
+    report = json.loads((out / "report.json").read_text())
+    names = [c["name"] for c in report["cases"]]
+    assert names == ["paper/pd_balancer.py:PdBalancer", "paper/sliding_mode.py:SlidingMode", "paper/lqr"]
+    for case in report["cases"]:  # each balances the robot on contact physics from 10 degrees
+        assert case["plants"]["mujoco"]["status"] == "ok", case["name"]
+    assert code == (0 if report["passed"] else 1)
+    table = capsys.readouterr().out
+    head = next(line for line in table.splitlines() if line.startswith("scenario "))
+    assert head.split()[2:] == ["pd_balancer.py:PdBalancer", "sliding_mode.py:SlidingMode", "lqr"]
+    assert len(list((out / "logs").glob("*.mcap"))) == 9  # 3 controllers x 3 plants
+
+
+def test_sweep_runs_a_plugin(tmp_path):
+    from wipmj import sweep
+    from wipmj.cli import main
+
+    sc = tmp_path / "short.toml"
+    sc.write_text('name = "short"\nduration_s = 0.5\n[initial]\nalpha_deg = 5.0\n')
+    out = tmp_path / "s"
+    args = ["sweep", str(sc), "--controller", "examples/pd_balancer.py:PdBalancer", "--n", "4"]
+    assert main([*args, "--vary", "alpha0_deg=grid:2,8,4", "--worst", "0", "--jobs", "1", "--out", str(out)]) == 0
+    rows = sweep.read_done(out / "episodes.csv")
+    assert sorted(float(r["alpha0_deg"]) for r in rows.values()) == [2.0, 4.0, 6.0, 8.0]
+    assert all(r["status"] == "ok" for r in rows.values())
+
+
+def test_a_plugin_setting_reaches_the_plugin_and_a_built_in_refuses_it(tmp_path, capsys):
+    from wipmj.cli import main
+
+    sc = tmp_path / "own.toml"
+    sc.write_text('name = "own"\nduration_s = 0.2\n[controller]\nlam = 2.5\n')
+    assert main(["run", str(sc), "--quiet"]) == 2
+    assert "[controller] lam: not a setting of backstepping" in capsys.readouterr().err
+    from wipmj import catalog, model, scenario
+
+    params = model.extract_params(model.load_model())
+    ctrl = catalog.make_controller("examples/sliding_mode.py:SlidingMode", params, scenario.load(str(sc)).controller)
+    assert ctrl.lam == 2.5
