@@ -2,6 +2,7 @@
 
 import hashlib
 import os
+import sys as _sys
 from pathlib import Path
 
 __version__ = "0.2.0"
@@ -26,3 +27,21 @@ def _numba_cache_dir() -> str:
 
 
 os.environ.setdefault("NUMBA_CACHE_DIR", _numba_cache_dir())
+
+
+def register_gymnasium() -> None:
+    """Register wipmj/WheeledPendulum-v0 and its vector form with Gymnasium (idempotent). Done on
+    `import wipmj` when gymnasium is already imported, and by `import wipmj.gym_env`: a run that
+    does not use Gymnasium never imports it."""
+    import gymnasium
+
+    if "wipmj/WheeledPendulum-v0" not in gymnasium.registry:
+        gymnasium.register(
+            "wipmj/WheeledPendulum-v0",
+            entry_point="wipmj.gym_env:WheeledPendulumEnv",
+            vector_entry_point="wipmj.gym_env:WheeledPendulumVectorEnv",
+        )
+
+
+if "gymnasium" in _sys.modules:
+    register_gymnasium()

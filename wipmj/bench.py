@@ -95,10 +95,29 @@ def _episode_variant(sc, v):
     return ep.n_steps / (time.perf_counter() - t0), ep, plant
 
 
+def _vector_env(num_envs: int = 8, steps: int = 500, threads: int = 2) -> float:
+    """Env steps/s of the Gymnasium vector environment (100 Hz actions: 10 physics steps each) under a
+    vectorised PD balancer on the observed tilt (cheap, so the environment's cost is what is timed)."""
+    from wipmj.gym_env import WheeledPendulumVectorEnv
+
+    venv = WheeledPendulumVectorEnv(num_envs, threads=threads, scenario="paper", plant="mujoco")
+    p = venv.envs[0].plant.params
+    k_alpha, k_rate = 2.0 * p.m22 * p.g, 0.3 * p.m22 * p.g
+    obs, _ = venv.reset(seed=0)
+    t0 = time.perf_counter()
+    for _ in range(steps):
+        wheel = 0.5 * p.R * (k_alpha * obs[:, 2] + k_rate * obs[:, 5])
+        obs, *_ = venv.step(np.column_stack([wheel, wheel]))
+    rate = num_envs * steps / (time.perf_counter() - t0)
+    venv.close()
+    return rate
+
+
 def run(repeats: int = 3, seconds: float = 20.0, n_batch: int = 32, nthread: int = 2) -> dict:
     """All throughput figures and their ratios (JSON-ready)."""
     mj = model.load_model()
-    keys = ("raw", "closed", "replay", "python", "logged", "logged100", "analytic", "batch1", "batch", "batch_replay")
+    keys = ("raw", "closed", "replay", "python", "logged", "logged100", "analytic", "batch1", "batch", "batch_replay",
+            "vector_env")  # fmt: skip
     runs: dict[str, list[float]] = {k: [] for k in keys}
     _episode("mujoco", 0.1)  # load the compiled engine before timing anything
     _episode("full", 0.1)
@@ -116,6 +135,7 @@ def run(repeats: int = 3, seconds: float = 20.0, n_batch: int = 32, nthread: int
             runs["batch1"].append(_batch(n_batch, batch_s, 1))
             runs["batch"].append(_batch(n_batch, batch_s, nthread))
             runs["batch_replay"].append(_batch(n_batch, batch_s, nthread, replay=True))
+            runs["vector_env"].append(_vector_env(threads=nthread))
     med = {k: statistics.median(v) for k, v in runs.items()}
     return {
         "raw_steps_per_s": med["raw"],
@@ -128,6 +148,9 @@ def run(repeats: int = 3, seconds: float = 20.0, n_batch: int = 32, nthread: int
         "batch_1thread_steps_per_s": med["batch1"],
         "batch_closed_loop_steps_per_s": med["batch"],
         "batch_replay_steps_per_s": med["batch_replay"],
+        # Gymnasium vector env (8 robots, 2 threads): env steps/s; each is 10 physics steps (100 Hz actions).
+        "vector_env_steps_per_s": med["vector_env"],
+        "vector_env_physics_vs_raw": 10 * med["vector_env"] / med["raw"],
         # The compiled closed loop against the physics work alone (the same torques replayed open loop).
         "closed_loop_vs_replay": med["closed"] / med["replay"],
         "python_closed_loop_ratio": med["python"] / med["replay"],

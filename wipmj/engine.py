@@ -25,6 +25,7 @@ from numba import types
 
 from controllers import laws
 from controllers.backstepping import AdaptiveBackstepping
+from controllers.external import ExternalTorques
 from controllers.lqr import Lqr
 from controllers.speed_loop import SpeedLoop
 from wipmj import analytic, estimator, faults, mixer, rolling, sensors
@@ -65,20 +66,20 @@ N_IP = 40
 (F_GB, F_GN, F_PB, F_PN, F_EN) = range(37, 42)
 N_FP = 42
 PLANT_MUJOCO, PLANT_FULL, PLANT_PAPER = 0, 1, 2
-CTRL_BACKSTEPPING, CTRL_LQR = 0, 1
+CTRL_BACKSTEPPING, CTRL_LQR, CTRL_EXTERNAL = 0, 1, 2
 LAW_CODES = {"paper": 0, "weighted": 1, "full": 2}
 # Loop state between blocks (st).
 (S_YAW_PREV, S_TURNS, S_S, S_V, S_EST_YAW, S_EST_TURNS, S_OFF_PHI, S_OFF_ALPHA, S_EST_INIT, S_TAU1, S_TAU2) = range(11)
 (S_WL, S_WR, S_SATL, S_SATR, S_LYAP, S_DEC, S_STEPDT, S_STEPS, S_HELD, S_FX0, S_FY0, S_FX1, S_FY1) = range(11, 24)
-(S_FORCE, S_LAT, S_QCOUNT, S_QHEAD) = range(24, 28)
-N_ST = 28
+(S_FORCE, S_LAT, S_QCOUNT, S_QHEAD, S_EXT_L, S_EXT_R) = range(24, 30)
+N_ST = 30
 
 
 def supports(controller) -> bool:
     """True for the built-in controllers the compiled loop implements."""
     if isinstance(controller, SpeedLoop):
         return isinstance(controller.inner, AdaptiveBackstepping)
-    return isinstance(controller, AdaptiveBackstepping | Lqr)
+    return isinstance(controller, AdaptiveBackstepping | Lqr | ExternalTorques)
 
 
 class EngineError(ValueError):
@@ -218,7 +219,11 @@ def _block(
         al_ref[0] = fp[F_ALD]
         dec = int(st[S_DEC])
         if k % dec == 0:
-            if ip[I_CTRL] == CTRL_LQR:
+            if ip[I_CTRL] == CTRL_EXTERNAL:  # wheel torques set from outside (controllers/external.py)
+                tau1 = D * (st[S_EXT_R] - st[S_EXT_L]) / (2 * R)
+                tau2 = (st[S_EXT_L] + st[S_EXT_R]) / R
+                lyap = 0.0
+            elif ip[I_CTRL] == CTRL_LQR:
                 tau1, tau2, lyap = _lqr_law(
                     lqr_k, lqr_p, fp[F_LQR_M11], fp[F_KP], fp[F_KD], th_hat, om_hat, v_hat, a_hat, ad_hat,
                     th_ref, al_ref, fp[F_VD],
@@ -273,6 +278,8 @@ def _block(
                 return 1, k
             st[S_TAU1], st[S_TAU2], st[S_LYAP] = tau1, tau2, lyap
             wl, wr = mixer.to_wheels(R, D, tau1, tau2)
+            if ip[I_CTRL] == CTRL_EXTERNAL:  # exactly the torques given, not their round trip through tau1, tau2
+                wl, wr = st[S_EXT_L], st[S_EXT_R]
             wl, wr, sl, sr = mixer.saturate(fp[F_TAUMAX], wl, wr)
             if k_state:
                 if ip[I_FREEZE] == 1 and (sl or sr):
@@ -405,7 +412,9 @@ class Compiled:
         self.lqr_k, self.lqr_p = np.zeros(3), np.zeros((3, 3))
         self.gains = self.x0 = self.floor = self.true_state = np.zeros(1)
         self.inertia = np.zeros(0, np.int64)
-        if isinstance(inner, Lqr):
+        if isinstance(inner, ExternalTorques):
+            ip[I_CTRL] = CTRL_EXTERNAL
+        elif isinstance(inner, Lqr):
             ip[I_CTRL] = CTRL_LQR
             self.lqr_k, self.lqr_p = inner.K.copy(), inner._P.copy()
             fp[F_LQR_M11], fp[F_KP], fp[F_KD] = inner.m11, inner.config.kp_heading, inner.config.kd_heading

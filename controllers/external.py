@@ -1,0 +1,35 @@
+"""Wheel torques from outside the loop: the action of the Gymnasium environment (wipmj/gym_env.py).
+
+Not a control law: the environment writes (tau_l, tau_r) [N m] before each control update, and
+the loop applies them as it would a controller's (saturation at the motor limit, actuator faults).
+Both engines run it: the compiled loop reads the torques from its state (engine.S_EXT_L, S_EXT_R),
+the Python loop calls output(), which turns them into the generalized forces the mixer maps back.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from controllers.base import Output
+
+
+class ExternalTorques:
+    name = "external"
+    state_names: tuple[str, ...] = ()
+    n_adaptive = 0
+    freeze_on_saturation = False
+
+    def __init__(self, R: float, D: float):
+        self.R, self.D = R, D
+        self.torques = (0.0, 0.0)  # (tau_l, tau_r) [N m]
+
+    def initial_state(self) -> np.ndarray:
+        return np.zeros(0)
+
+    def project(self, x: np.ndarray) -> np.ndarray:
+        return x
+
+    def output(self, t, zeta, zeta_dot, ref, x) -> Output:
+        tau_l, tau_r = self.torques
+        # The mixer's inverse (wipmj/mixer.py): tau1 = D (tau_r - tau_l) / (2R), tau2 = (tau_l + tau_r) / R.
+        return Output((self.D * (tau_r - tau_l) / (2 * self.R), (tau_l + tau_r) / self.R), np.zeros(0), 0.0)
