@@ -68,7 +68,8 @@ class WheeledPendulumEnv(gymnasium.Env):
         self.frame_skip = max(1, int(round(1.0 / (control_rate_hz * self.dt))))
         self.tilt_range = math.radians(tilt_range_deg)
         self.n_steps = int(round(self.scenario.duration_s / self.dt))
-        self.action_space = spaces.Box(-self.tau_max, self.tau_max, (2,), np.float32)
+        limit = np.float32(self.tau_max)
+        self.action_space = spaces.Box(-limit, limit, (2,), np.float32)
         self.observation_space = spaces.Box(-np.inf, np.inf, (OBS_SIZE,), np.float32)
         self.buf, _, _ = _record_buffers(self.frame_skip, 0, 0)
         self._renderer = None

@@ -1,0 +1,49 @@
+"""A trained policy as a wipmj controller plugin (docs/controllers.md, docs/gym.md): the policy
+saved by examples/train_ppo.py sees what it saw in training (the environment's 12 observations)
+and its wheel torques become the generalized forces the loop expects.
+
+    WIPMJ_POLICY=ppo_wip.zip wipmj validate --suite paper --controller examples/policy_controller.py:PpoPolicy
+
+The policy file: the scenario's [controller] policy = "…", else $WIPMJ_POLICY, else ppo_wip.zip.
+Each action is held for the policy's control period (10 ms, the environment's default), as in training.
+"""
+
+import os
+
+import numpy as np
+
+from wipmj.api import Output
+
+
+class PpoPolicy:
+    name = "ppo"
+    state_names = ()
+    n_adaptive = 0
+    freeze_on_saturation = False
+
+    def __init__(self, params, config):
+        from stable_baselines3 import PPO  # the [rl] extra
+
+        path = config.get("policy") or os.environ.get("WIPMJ_POLICY", "ppo_wip.zip")
+        if not os.path.exists(path):
+            raise FileNotFoundError(f"policy file {path!r} not found (train one: python examples/train_ppo.py)")
+        self.model = PPO.load(path, device="cpu")
+        self.R, self.D, self.tau_max = params.R, params.D, params.tau_max
+        self.period = float(config.get("period_s", 0.01))
+        self.next_t, self.tau = -1.0, (0.0, 0.0)
+
+    def initial_state(self):
+        return np.zeros(0)
+
+    def project(self, x):
+        return x
+
+    def output(self, t, zeta, zeta_dot, ref, x):
+        if t >= self.next_t - 1e-9:  # a new action every control period
+            obs = np.array([*zeta, *zeta_dot, *ref.theta[:3], *ref.alpha[:3]], dtype=np.float32)
+            action, _ = self.model.predict(obs, deterministic=True)
+            tau_l, tau_r = self.tau_max * np.clip(action, -1.0, 1.0)  # trained on actions rescaled to [-1, 1]
+            # wheel torques -> (tau1 [N m], tau2 [N]): the mixer's inverse (docs/controllers.md)
+            self.tau = (self.D * (tau_r - tau_l) / (2 * self.R), (tau_l + tau_r) / self.R)
+            self.next_t = t + self.period
+        return Output(self.tau, np.zeros(0), 0.0)
