@@ -1,0 +1,156 @@
+"""Mutation testing of the modules that carry the maths and the verdicts, with cosmic-ray
+(docs/testing.md). Each module is mutated in a throw-away git worktree (the checkout is never
+touched) and its mutants run against the tests that cover it; a mutant that survives those is run
+once more against the README's whole default test run before it counts as a survivor.
+
+    pip install cosmic-ray            # a development tool, not a dependency
+    python scripts/mutation.py [--module NAME ...] [--jobs 2] [--out mutation.json]
+
+Prints and writes (JSON) the score per module: killed / (mutants - equivalent), and the survivors
+with their diffs. Operators: sign and operator swaps among + - * /, comparisons, unary minus and
+not, number changes, and/or, True/False, break/continue, zero-iteration loops (the bitwise,
+power and modulo swaps and the exception and decorator operators are left out: they mostly make
+code that cannot run, or mutate what only numba reads).
+"""
+
+from __future__ import annotations
+
+import argparse
+import concurrent.futures
+import json
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+PY = sys.executable
+# module -> the default-run tests that exercise it (the README's command runs them all)
+MODULES = {
+    "wipmj/mixer.py": ["tests/test_controllers.py", "tests/test_analytic.py"],
+    "wipmj/estimator.py": ["tests/test_model.py", "tests/test_closed_loop.py"],
+    "wipmj/metrics.py": ["tests/test_runner_memory.py", "tests/test_closed_loop.py"],
+    "wipmj/compare.py": ["tests/test_validate.py", "tests/test_analytic.py"],
+    "wipmj/validate.py": ["tests/test_validate.py"],
+    "wipmj/sweep.py": ["tests/test_sweep.py"],
+    "wipmj/protowire.py": ["tests/test_protowire.py", "tests/test_viewer_schemas.py"],
+    "wipmj/mcaplog.py": ["tests/test_logging.py", "tests/test_viewer_schemas.py"],
+    "wipmj/sensors.py": ["tests/test_faults.py", "tests/test_properties.py"],
+    "wipmj/faults.py": ["tests/test_faults.py"],
+    "controllers/laws.py": ["tests/test_controllers.py", "tests/test_claims.py"],
+    "controllers/lqr.py": ["tests/test_controllers.py", "tests/test_closed_loop.py"],
+}
+EXCLUDED_OPERATORS = [
+    r"core/ReplaceBinaryOperator_.*_(FloorDiv|Mod|Pow|RShift|LShift|BitOr|BitAnd|BitXor)$",
+    r"core/ReplaceBinaryOperator_(FloorDiv|Mod|Pow|RShift|LShift|BitOr|BitAnd|BitXor)_.*",
+    r"core/ReplaceComparisonOperator_.*(Is|IsNot|In|NotIn)(_|$).*",
+    r"core/ExceptionReplacer",
+    r"core/RemoveDecorator",
+    r"core/VariableInserter",
+    r"core/VariableReplacer",
+]
+
+
+def _config(module: str, tests: list[str], timeout: float) -> str:
+    command = f"{PY} -m pytest -x -q -p no:cacheprovider -m 'not slow' {' '.join(tests)}"
+    excluded = ", ".join(json.dumps(e) for e in EXCLUDED_OPERATORS)
+    return (
+        f'[cosmic-ray]\nmodule-path = "{module}"\ntimeout = {timeout}\nexcluded-modules = []\n'
+        f'test-command = {json.dumps(command)}\n\n[cosmic-ray.distributor]\nname = "local"\n\n'
+        f"[cosmic-ray.filters.operators-filter]\nexclude-operators = [{excluded}]\n"
+    )
+
+
+def _run(cmd: list[str], cwd: Path, timeout: float | None = None) -> subprocess.CompletedProcess:
+    # The worktree's packages, not the checkout's; numba's cache (one directory per version of the
+    # compiled sources: one per mutant of them) next to the worktree, removed with it.
+    env = {**os.environ, "PYTHONPATH": str(cwd), "XDG_CACHE_HOME": str(cwd.parent / "cache")}
+    return subprocess.run(cmd, cwd=cwd, capture_output=True, text=True, timeout=timeout, env=env)
+
+
+def mutate(module: str, timeout: float) -> dict:
+    """Run one module's mutants in its own worktree; the result dict for the JSON report."""
+    work = Path(tempfile.mkdtemp(prefix="wipmj-mutation-"))
+    tree = work / "tree"
+    subprocess.run(["git", "worktree", "add", "--detach", str(tree), "HEAD"], cwd=ROOT, check=True, capture_output=True)
+    try:
+        cfg, session = work / "config.toml", work / "session.sqlite"
+        cfg.write_text(_config(module, MODULES[module], timeout))
+        t0 = time.time()
+        for cmd in (["cosmic-ray", "init", str(cfg), str(session)], ["cr-filter-operators", str(session), str(cfg)]):
+            r = _run([str(Path(PY).parent / cmd[0]), *cmd[1:]], tree)
+            if r.returncode != 0:
+                return {"module": module, "error": r.stderr.strip()[-500:]}
+        r = _run([str(Path(PY).parent / "cosmic-ray"), "exec", str(cfg), str(session)], tree)
+        if r.returncode != 0:
+            return {"module": module, "error": r.stderr.strip()[-500:]}
+        dump = _run([str(Path(PY).parent / "cosmic-ray"), "dump", str(session)], tree).stdout
+        jobs = [json.loads(line) for line in dump.splitlines() if line.strip()]
+        survivors, killed, skipped = [], 0, 0
+        for job, result in jobs:
+            if result is None or result.get("worker_outcome") == "skipped":
+                skipped += 1
+                continue
+            if result.get("test_outcome") == "killed" or result.get("worker_outcome") == "abnormal":
+                killed += 1
+                continue
+            survivors.append({"diff": result.get("diff", ""), "job_id": job["job_id"]})
+        confirmed = [s for s in survivors if not _killed_by_full_run(tree, s, work)]
+        killed += len(survivors) - len(confirmed)
+        total = killed + len(confirmed)
+        return {
+            "module": module,
+            "tests": MODULES[module],
+            "mutants": total,
+            "killed": killed,
+            "survived": len(confirmed),
+            "score": killed / total if total else None,
+            "skipped": skipped,
+            "minutes": (time.time() - t0) / 60,
+            "survivors": [s["diff"] for s in confirmed],
+        }
+    finally:
+        subprocess.run(["git", "worktree", "remove", "--force", str(tree)], cwd=ROOT, capture_output=True)
+        shutil.rmtree(work, ignore_errors=True)
+
+
+def _killed_by_full_run(tree: Path, survivor: dict, work: Path) -> bool:
+    """Apply a surviving mutant and run the README's whole default test run on it."""
+    patch = work / "survivor.diff"
+    patch.write_text(survivor["diff"])
+    if subprocess.run(["git", "apply", str(patch)], cwd=tree, capture_output=True).returncode != 0:
+        return False
+    try:
+        r = _run([PY, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider"], tree, timeout=900)
+        return r.returncode != 0
+    except subprocess.TimeoutExpired:
+        return True
+    finally:
+        subprocess.run(["git", "checkout", "--", "."], cwd=tree, capture_output=True)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--module", action="append", choices=sorted(MODULES), help="module to mutate (repeatable)")
+    parser.add_argument("--jobs", type=int, default=2, help="modules mutated in parallel")
+    parser.add_argument("--timeout", type=float, default=300.0, help="seconds per mutant's test run")
+    parser.add_argument("--out", default="mutation.json")
+    args = parser.parse_args()
+    modules = args.module or sorted(MODULES)
+    with concurrent.futures.ThreadPoolExecutor(args.jobs) as pool:
+        results = list(pool.map(lambda m: mutate(m, args.timeout), modules))
+    for r in results:
+        if "error" in r:
+            print(f"{r['module']:24s} error: {r['error']}")
+        else:
+            print(f"{r['module']:24s} {r['killed']:4d}/{r['mutants']:<4d} killed ({100 * (r['score'] or 0):.0f} %), "
+                  f"{r['survived']} survived, {r['minutes']:.1f} min")  # fmt: skip
+    Path(args.out).write_text(json.dumps(results, indent=2) + "\n")
+    print(f"wrote {args.out}")
+
+
+if __name__ == "__main__":
+    main()
