@@ -120,3 +120,37 @@ def test_version_and_lists(capsys):
     assert main(["list", "nothing"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert err == ["wipmj list: error: unknown list 'nothing'; available: scenarios, controllers, plants"]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("command", ["validate", "sweep"])
+def test_ctrl_c_is_exit_130_and_resume_finishes_the_work(tmp_path, command):
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    out = tmp_path / "out"
+    if command == "validate":
+        args = ["validate", "--suite", "ci", "--duration", "30", "--engine", "python", "--jobs", "2", "--out", str(out)]
+        done = lambda: len(list((out / "episodes").glob("*.npz"))) if (out / "episodes").is_dir() else 0  # noqa: E731
+    else:
+        args = ["sweep", "paper", "--n", "40", "--vary", "alpha0_deg=uniform:0,20", "--chunk", "2", "--jobs", "2"]
+        args += ["--worst", "0", "--out", str(out)]
+        csv_path = out / "episodes.csv"
+        done = lambda: max(0, len(csv_path.read_text().splitlines()) - 1) if csv_path.exists() else 0  # noqa: E731
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "wipmj", *args, "--quiet"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+    )
+    deadline = time.time() + 120
+    while done() == 0 and time.time() < deadline and proc.poll() is None:
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err
+    assert "interrupted" in err and "--resume" in err
+    kept = done()
+    assert kept >= 1
+    r = subprocess.run([sys.executable, "-m", "wipmj", *args, "--resume", "--quiet"], capture_output=True, text=True)
+    assert r.returncode in (0, 1), r.stderr  # the run's own verdict; 2 would be a usage error
+    assert done() == (12 if command == "validate" else 40)  # ci: 4 cases x 3 plants

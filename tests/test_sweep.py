@@ -132,21 +132,30 @@ def test_resume_redoes_nothing_finished(tmp_path):
     assert main([*base[:3], "9", *base[4:], "--out", str(part), "--resume"]) == 2  # another design
 
 
-def test_dask_cluster_gives_the_local_results(tmp_path):
+def test_dask_cluster_through_the_cli_gives_the_local_results(tmp_path):
     distributed = pytest.importorskip("distributed")
-    params = sweep.design(dict([sweep.parse_spec("alpha0_deg=uniform:0,25")]), 6, seed=3)
-    local = sweep.run_sweep(
-        "short", SHORT, "backstepping", params, tmp_path / "local", None, "local", 2, 3, progress=None
-    )
+    sc = tmp_path / "short.toml"
+    sc.write_text(SHORT)
+    base = ["sweep", str(sc), "--n", "6", "--vary", "alpha0_deg=uniform:0,25", "--chunk", "3", "--worst", "0"]
+    assert main([*base, "--jobs", "2", "--out", str(tmp_path / "local"), "--quiet"]) == 0
     with distributed.LocalCluster(
         n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address=None
     ) as cluster:
         address = cluster.scheduler_address.replace("tcp://", "")
-        remote = sweep.run_sweep(
-            "short", SHORT, "backstepping", params, tmp_path / "dask", None, f"dask://{address}", 2, 3, progress=None
-        )
-    assert remote["n_episodes"] == local["n_episodes"] == 6
+        assert main([*base, "--executor", f"dask://{address}", "--out", str(tmp_path / "dask"), "--quiet"]) == 0
+    assert len(rows(tmp_path / "dask" / "episodes.csv")) == 6
     assert strip(rows(tmp_path / "dask" / "episodes.csv")) == strip(rows(tmp_path / "local" / "episodes.csv"))
+
+
+def test_an_unreachable_dask_scheduler_is_one_line_and_exit_2(tmp_path, monkeypatch, capsys):
+    pytest.importorskip("distributed")
+    monkeypatch.setenv("WIPMJ_DASK_TIMEOUT_S", "1")
+    args = ["sweep", "paper", "--n", "2", "--vary", "alpha0_deg=uniform:0,20", "--out", str(tmp_path / "d")]
+    assert main([*args, "--executor", "dask://127.0.0.1:9", "--quiet"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert (
+        err.startswith("wipmj sweep: error: cannot reach the Dask scheduler at dask://127.0.0.1:9") and "\n" not in err
+    )
 
 
 def _dies_once(task):

@@ -368,18 +368,19 @@ def cmd_sweep(args) -> int:
             "params": params,
         },
     )
-    result = sweep.run_sweep(
-        sc.name,
-        sc.source_text,
-        args.controller,
-        params,
-        out,
-        args.model,
-        args.executor,
-        args.jobs,
-        args.chunk,
-        args.resume,
-    )
+    try:
+        result = sweep.run_sweep(
+            sc.name, sc.source_text, args.controller, params, out, args.model, args.executor, args.jobs, args.chunk,
+            args.resume,
+        )  # fmt: skip
+    except KeyboardInterrupt:
+        kept = len(sweep.read_done(out / "episodes.csv"))
+        print(
+            f"wipmj sweep: interrupted; {kept} finished episodes kept in {out / 'episodes.csv'} "
+            "(rerun the same command with --resume to continue)",
+            file=sys.stderr,
+        )
+        return 130
     varied = [k for k, s in specs.items() if s[0] != "fixed"]
     sweep.robustness_map(out / "episodes.csv", varied, out / "robustness.png")
     worst_dir = out / "worst"

@@ -134,7 +134,8 @@ def make_executor(spec: str, jobs: int):
                 "--executor dask://... needs the 'distributed' package: pip install 'wipmj[dist]'"
             ) from None
         try:
-            client = Client("tcp://" + spec[len("dask://") :], timeout=10)
+            timeout = float(os.environ.get("WIPMJ_DASK_TIMEOUT_S", "10"))  # seconds to reach the scheduler
+            client = Client("tcp://" + spec[len("dask://") :], timeout=timeout)
         except OSError as exc:
             raise SweepError(f"cannot reach the Dask scheduler at {spec}: {exc}") from None
         return client.get_executor(), client
