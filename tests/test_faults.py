@@ -125,4 +125,4 @@ def test_batch_marks_a_diverging_controller():
     )
     assert [o["status"] for o in out] == ["ok", "diverged", "ok"]
     assert out[1]["t_end_s"] == 0.0 and json.dumps(out[0]) == json.dumps(out[2])
-    assert json.dumps(out, default=str)
+    assert json.loads(json.dumps(out, default=str))[1]["status"] == "diverged"  # the summaries survive JSON
