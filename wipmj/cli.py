@@ -92,7 +92,7 @@ def cmd_run(args) -> int:
     sinks = episode_sinks(
         args.model, plant, ctrl, sc, mcap_path, args.log_rate, rrd_path, args.rerun, args.rerun_connect, live
     )
-    if live and not args.quiet:
+    if live:  # the address, even with --quiet: without it nobody can connect
         port = next(s.server.port for s in sinks if getattr(s, "server", None))
         print(f"Foxglove: ws://{args.foxglove_host}:{port} (in Foxglove: Open connection, Foxglove WebSocket;"
               " paced to real time)", flush=True)  # fmt: skip
