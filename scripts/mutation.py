@@ -32,8 +32,8 @@ PY = sys.executable
 MODULES = {
     "wipmj/mixer.py": ["tests/test_controllers.py", "tests/test_analytic.py"],
     "wipmj/estimator.py": ["tests/test_model.py", "tests/test_closed_loop.py"],
-    "wipmj/metrics.py": ["tests/test_runner_memory.py", "tests/test_closed_loop.py"],
-    "wipmj/compare.py": ["tests/test_validate.py", "tests/test_analytic.py"],
+    "wipmj/metrics.py": ["tests/test_metrics.py", "tests/test_runner_memory.py", "tests/test_closed_loop.py"],
+    "wipmj/compare.py": ["tests/test_metrics.py", "tests/test_validate.py"],
     "wipmj/validate.py": ["tests/test_validate.py"],
     "wipmj/sweep.py": ["tests/test_sweep.py"],
     "wipmj/protowire.py": ["tests/test_protowire.py", "tests/test_viewer_schemas.py"],
