@@ -422,12 +422,13 @@ def cmd_sweep(args) -> int:
 
 
 def _check_controller(spec: str) -> None:
-    """UsageError for an unknown built-in name; a plugin is loaded once here, so a broken one is one
-    line before any work (PluginError)."""
-    from wipmj import catalog, model, plugins
+    """UsageError for an unknown built-in name; a plugin's module is imported and its NAME looked up
+    here, so a missing one is one line before any work (PluginError). NAME is not called: the
+    workers build it, and what it imports (torch, say) must not be set up before they fork."""
+    from wipmj import catalog, plugins
 
     if plugins.is_plugin(spec):
-        plugins.load(spec, model.extract_params(model.load_model()), {})
+        plugins.find(spec)
     elif spec not in catalog.CONTROLLERS:
         raise UsageError(
             f"unknown controller {spec!r}; available: {', '.join(catalog.CONTROLLERS)} or a plugin FILE.py:NAME"

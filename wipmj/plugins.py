@@ -25,8 +25,8 @@ def is_plugin(spec: str) -> bool:
     return ":" in spec
 
 
-def load(spec: str, params, overrides: dict | None = None):
-    """The controller a plugin spec names, built for the robot's parameters."""
+def find(spec: str):
+    """The class or factory a plugin spec names (imported, not called): PluginError if it is not there."""
     target, _, name = spec.rpartition(":")
     if not target or not name:
         raise PluginError(f"controller plugin {spec!r}: expected FILE.py:NAME or package.module:NAME")
@@ -41,6 +41,13 @@ def load(spec: str, params, overrides: dict | None = None):
     factory = getattr(module, name, None)
     if factory is None:
         raise PluginError(f"controller plugin {spec!r}: {target} has no {name!r}")
+    return factory
+
+
+def load(spec: str, params, overrides: dict | None = None):
+    """The controller a plugin spec names, built for the robot's parameters."""
+    factory = find(spec)
+    name = spec.rpartition(":")[2]
     try:
         ctrl = factory(params, dict(overrides or {}))
     except Exception as exc:
@@ -49,7 +56,9 @@ def load(spec: str, params, overrides: dict | None = None):
         ) from None
     missing = [a for a in PROTOCOL if not hasattr(ctrl, a)]
     if missing:
-        raise PluginError(f"controller plugin {spec!r}: the controller lacks {', '.join(missing)} (docs/api.md)")
+        raise PluginError(
+            f"controller plugin {spec!r}: the controller lacks {', '.join(missing)} (docs/controllers.md)"
+        )
     return ctrl
 
 
