@@ -127,3 +127,26 @@ def _env():
 def test_rendering_needs_the_mujoco_plant():
     with pytest.raises(ValueError, match="draws the MuJoCo model"):
         gymnasium.make("wipmj/WheeledPendulum-v0", plant="full", render_mode="rgb_array")
+
+
+@pytest.mark.slow
+def test_a_tiny_ppo_training_and_its_policy_through_run(tmp_path):
+    # A smoke check of examples/train_ppo.py and the policy adapter (the [rl] extra; skipped without it).
+    pytest.importorskip("stable_baselines3")
+    import json
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    policy = tmp_path / "p.zip"
+    train = [sys.executable, str(root / "examples" / "train_ppo.py"), "--timesteps", "2048", "--envs", "1"]
+    r = subprocess.run([*train, "--out", str(policy)], capture_output=True, text=True, cwd=tmp_path)
+    assert r.returncode == 0, r.stderr[-800:]
+    assert json.loads(Path(str(policy) + ".json").read_text())["timesteps"] == 2048
+    out = tmp_path / "run.json"
+    spec = f"{root / 'examples' / 'policy_controller.py'}:PpoPolicy"
+    r = subprocess.run(
+        [sys.executable, "-m", "wipmj", "run", "paper", "--duration", "0.5", "--controller", spec, "--json", str(out)],
+        capture_output=True, text=True, env={**_env(), "WIPMJ_POLICY": str(policy)},
+    )  # fmt: skip
+    assert r.returncode in (0, 1), r.stderr[-800:]  # an untrained policy need not converge; it must run
+    assert json.loads(out.read_text())["controller"] == "ppo"
