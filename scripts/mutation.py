@@ -71,7 +71,28 @@ def _run(cmd: list[str], cwd: Path, timeout: float | None = None) -> subprocess.
     return subprocess.run(cmd, cwd=cwd, capture_output=True, text=True, timeout=timeout, env=env)
 
 
-def mutate(module: str, timeout: float) -> dict:
+def _sample(session: Path, cfg: Path, tree: Path, max_mutants: int | None, seed: int = 0) -> None:
+    """Keep a random sample of max_mutants of the session's pending mutants (the rest are marked
+    skipped), so a large module is measured in bounded time; None keeps them all."""
+    if not max_mutants:
+        return
+    import random
+    import sqlite3
+
+    with sqlite3.connect(session) as db:
+        pending = [
+            r[0]
+            for r in db.execute("SELECT job_id FROM work_items WHERE job_id NOT IN (SELECT job_id FROM work_results)")
+        ]
+        drop = set(pending) - set(random.Random(seed).sample(pending, min(max_mutants, len(pending))))
+        for job_id in drop:
+            db.execute(
+                "INSERT INTO work_results (job_id, worker_outcome, output, test_outcome, diff) VALUES (?, ?, ?, ?, ?)",
+                (job_id, "SKIPPED", "sampled out", None, ""),
+            )
+
+
+def mutate(module: str, timeout: float, max_mutants: int | None = None) -> dict:
     """Run one module's mutants in its own worktree; the result dict for the JSON report."""
     work = Path(tempfile.mkdtemp(prefix="wipmj-mutation-"))
     tree = work / "tree"
@@ -84,6 +105,7 @@ def mutate(module: str, timeout: float) -> dict:
             r = _run([str(Path(PY).parent / cmd[0]), *cmd[1:]], tree)
             if r.returncode != 0:
                 return {"module": module, "error": r.stderr.strip()[-500:]}
+        _sample(session, cfg, tree, max_mutants)
         r = _run([str(Path(PY).parent / "cosmic-ray"), "exec", str(cfg), str(session)], tree)
         if r.returncode != 0:
             return {"module": module, "error": r.stderr.strip()[-500:]}
@@ -137,11 +159,17 @@ def main() -> None:
     parser.add_argument("--module", action="append", choices=sorted(MODULES), help="module to mutate (repeatable)")
     parser.add_argument("--jobs", type=int, default=2, help="modules mutated in parallel")
     parser.add_argument("--timeout", type=float, default=300.0, help="seconds per mutant's test run")
+    parser.add_argument(
+        "--max-mutants", type=int, help="a random sample of this many mutants per module (default: all)"
+    )
     parser.add_argument("--out", default="mutation.json")
     args = parser.parse_args()
     modules = args.module or sorted(MODULES)
+    results = []
     with concurrent.futures.ThreadPoolExecutor(args.jobs) as pool:
-        results = list(pool.map(lambda m: mutate(m, args.timeout), modules))
+        for r in pool.map(lambda m: mutate(m, args.timeout, args.max_mutants), modules):
+            results.append(r)
+            Path(args.out).write_text(json.dumps(results, indent=2) + "\n")  # as each module finishes
     for r in results:
         if "error" in r:
             print(f"{r['module']:24s} error: {r['error']}")
