@@ -46,7 +46,7 @@ def test_batch_equals_one_at_a_time(controller):
 
 
 def test_batch_refuses_what_it_cannot_build():
-    with pytest.raises(batch.BatchError, match="LQR has neither"):
+    with pytest.raises(batch.BatchError, match="lqr has neither"):
         batch.run_batch(scenario.load("paper"), "lqr", [batch.Variant(gain_scale=2.0)])
     with pytest.raises(batch.BatchError, match="unknown controller"):
         batch.run_batch(scenario.load("paper"), "pid", VARIANTS[:1])
