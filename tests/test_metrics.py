@@ -138,16 +138,19 @@ def test_gap_of_two_made_up_episodes():
     a_truth, b_truth = np.zeros((n, 6)), np.zeros((n, 6))
     a_truth[:, 1] = 0.3  # s: 0.3 m apart everywhere
     b_truth[200:, 4] = 0.15  # v: 0.15 m/s apart from t = 2 s (beyond the 0.1 m/s bound)
+    b_truth[:, 0] = 0.004  # theta: 0.004 rad apart (within its 0.01 rad bound)
     a_tau = np.zeros((n, 2))
     a_tau[:, 1] = 2.0
     g = compare.gap(episode(n, truth=a_truth, tau_wheels=a_tau), episode(n + 100, truth=b_truth))
     assert g["n"] == n and g["t_span_s"] == pytest.approx(n * DT)
     assert g["rms_s_m"] == pytest.approx(0.3) and g["max_s_m"] == pytest.approx(0.3)
+    assert g["rms_theta_rad"] == pytest.approx(0.004)
     assert g["rms_v_m_s"] == pytest.approx(0.15 * math.sqrt(300 / n)) and g["max_v_m_s"] == pytest.approx(0.15)
     assert g["rms_tau_r_nm"] == pytest.approx(2.0) and g["rms_tau_l_nm"] == 0.0 and g["rms_alpha_deg"] == 0.0
     assert g["divergence_time_s"] == pytest.approx(2.0)
     assert compare.gap(episode(n), episode(n))["divergence_time_s"] is None
     assert compare.gap(episode(0), episode(n)) == {"n": 0, "t_span_s": 0.0, "divergence_time_s": 0.0}
+    assert compare.gap(episode(1), episode(n))["t_span_s"] == 0.0  # one common sample spans no time
     tilt = np.zeros((n, 6))
     tilt[50:, 2] = math.radians(0.6)  # 0.6 deg apart from 0.5 s: beyond the 0.5 deg bound
     assert compare.gap(episode(n, truth=tilt), episode(n))["divergence_time_s"] == pytest.approx(0.5)
