@@ -61,6 +61,18 @@ def test_convergence_time_is_the_first_instant_after_which_both_tolerances_hold(
         assert m["t_converge_s"] is None and not m["converged"]
 
 
+def test_the_boundaries_the_definitions_name():
+    # "|alpha| < 0.5 deg": exactly 0.5 deg is outside; "converged by 5 s": at exactly 5 s it is.
+    truth = np.zeros((1000, 6))
+    truth[:, 2] = np.radians(0.5)
+    for m in both(episode(truth=truth)):
+        assert m["t_converge_s"] is None
+    truth = np.zeros((1000, 6))
+    truth[:500, 2] = np.radians(1.0)
+    for m in both(episode(truth=truth)):
+        assert m["t_converge_s"] == 5.0 and m["converged"]
+
+
 def test_only_the_first_sample_outside_converges_one_step_later():
     truth = np.zeros((1000, 6))
     truth[0, 2] = math.radians(1.0)
@@ -130,7 +142,8 @@ def test_the_printed_summary_says_what_the_figures_say():
     assert "saturated 12.5 % of steps" in text and "final estimates: x0 0, x1 0" in text
     assert "estimator RMS error: theta 0.00e+00," in text
     ok = metrics.format_summary(metrics.summarize_arrays(episode()))
-    assert ok.splitlines()[0] == "s on mujoco with c: ok" and "from t = 0.00 s" in ok
+    assert ok.splitlines()[0] == "s on mujoco with c: ok" and "by 5 s): yes, from t = 0.00 s" in ok
+    assert "by 5 s): no" in text
 
 
 def test_gap_of_two_made_up_episodes():
