@@ -149,7 +149,7 @@ def test_the_printed_summary_says_what_the_figures_say():
 def test_gap_of_two_made_up_episodes():
     n = 500
     a_truth, b_truth = np.zeros((n, 6)), np.zeros((n, 6))
-    a_truth[:, 1] = 0.3  # s: 0.3 m apart everywhere
+    a_truth[:, 1], b_truth[:, 1] = 0.4, 0.1  # s: 0.3 m apart everywhere
     b_truth[200:, 4] = 0.15  # v: 0.15 m/s apart from t = 2 s (beyond the 0.1 m/s bound)
     b_truth[:, 0] = 0.004  # theta: 0.004 rad apart (within its 0.01 rad bound)
     a_tau = np.zeros((n, 2))
@@ -164,6 +164,10 @@ def test_gap_of_two_made_up_episodes():
     assert compare.gap(episode(n), episode(n))["divergence_time_s"] is None
     assert compare.gap(episode(0), episode(n)) == {"n": 0, "t_span_s": 0.0, "divergence_time_s": 0.0}
     assert compare.gap(episode(1), episode(n))["t_span_s"] == 0.0  # one common sample spans no time
+    assert compare.gap(episode(2), episode(n))["t_span_s"] == pytest.approx(2 * DT)
+    heading = np.zeros((n, 6))
+    heading[100:, 0] = 0.02  # 0.02 rad apart from 1 s: beyond the 0.01 rad bound
+    assert compare.gap(episode(n, truth=heading), episode(n))["divergence_time_s"] == pytest.approx(1.0)
     tilt = np.zeros((n, 6))
     tilt[50:, 2] = math.radians(0.6)  # 0.6 deg apart from 0.5 s: beyond the 0.5 deg bound
     assert compare.gap(episode(n, truth=tilt), episode(n))["divergence_time_s"] == pytest.approx(0.5)
