@@ -171,3 +171,5 @@ def test_gap_of_two_made_up_episodes():
     tilt = np.zeros((n, 6))
     tilt[50:, 2] = math.radians(0.6)  # 0.6 deg apart from 0.5 s: beyond the 0.5 deg bound
     assert compare.gap(episode(n, truth=tilt), episode(n))["divergence_time_s"] == pytest.approx(0.5)
+    tilt[:, 2] = np.radians(0.5)  # exactly the 0.5 deg bound: not more than it, so no divergence
+    assert compare.gap(episode(n, truth=tilt), episode(n))["divergence_time_s"] is None
