@@ -36,7 +36,7 @@ MODULES = {
     "wipmj/compare.py": ["tests/test_metrics.py", "tests/test_validate.py"],
     "wipmj/validate.py": ["tests/test_validate.py"],
     "wipmj/sweep.py": ["tests/test_sweep.py"],
-    "wipmj/protowire.py": ["tests/test_protowire.py", "tests/test_viewer_schemas.py"],
+    "wipmj/protowire.py": ["tests/test_protowire.py", "tests/test_viewer_schemas.py", "tests/test_logging.py"],
     "wipmj/mcaplog.py": ["tests/test_logging.py", "tests/test_viewer_schemas.py"],
     "wipmj/sensors.py": ["tests/test_faults.py", "tests/test_properties.py"],
     "wipmj/faults.py": ["tests/test_faults.py"],

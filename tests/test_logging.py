@@ -65,6 +65,19 @@ def test_every_channel_has_one_message_per_step_with_the_episode_values(logged):
     assert body[-1]["child_frame_id"] == "pendulum" and body[-1]["translation"]["z"] == ep.qpos[-1, 2]
 
 
+def test_our_reader_decodes_every_channel_of_a_complete_log(logged):
+    from wipmj import mcaplog
+
+    ep, path = logged
+    log = mcaplog.read_log(path)
+    assert log.complete and log.format() == "2" and log.counts["/tf"] == ep.n
+    body = [m["transforms"][0] for m in log.messages["/tf"]]  # foxglove.FrameTransforms, via its schema's files
+    np.testing.assert_array_equal([[b["translation"][c] for c in "xyz"] for b in body], ep.qpos[:, :3])
+    a = mcaplog.arrays_from_log(log)
+    np.testing.assert_array_equal(a["truth"], ep.truth)
+    np.testing.assert_array_equal(a["estimates"], ep.estimates)
+
+
 def test_replay_rrd_scalars_equal_the_mcap_values(logged, tmp_path):
     _, path = logged
     out = tmp_path / "r.rrd"

@@ -74,6 +74,7 @@ def test_our_messages_decode_with_the_official_library():
     cls = decoder(file_descriptor_set("pkg", "M", fields), "pkg.M")
     for row, data in zip(values, encoded):
         m = cls.FromString(data)
+        assert m.SerializeToString(deterministic=True) == data  # canonical: what protobuf itself writes
         assert m.t == row[0] and list(m.v) == list(row[1:4]) and m.ok == bool(row[4])
         assert [getattr(m.inner, k) for k in names] == list(row[5:25]) and m.count == int(row[25])
     assert len(encoded[0]) == 2 + 24 + 2  # t, ok, count left out; v and the (empty) inner message stay
@@ -81,3 +82,15 @@ def test_our_messages_decode_with_the_official_library():
 
 def test_an_empty_block_encodes_to_nothing():
     assert Encoder({"m": ((Field("t", 1, "double"),), {"t": 0})}).encode(np.zeros((0, 1))) == {"m": []}
+
+
+def test_a_block_of_one_row():
+    enc = Encoder({"m": ((Field("t", 1, "double"), Field("ok", 2, "bool")), {"t": 0, "ok": 1})})
+    assert enc.encode(np.array([[0.5, 1.0]])) == {"m": [b"\x09" + np.float64(0.5).tobytes() + b"\x10\x01"]}
+
+
+def test_a_scalar_field_given_two_columns_is_an_error():
+    import pytest
+
+    with pytest.raises(ValueError, match="field t: one column expected, got 2"):
+        Encoder({"m": ((Field("t", 1, "double"),), {"t": [0, 1]})})
