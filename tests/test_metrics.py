@@ -71,6 +71,18 @@ def test_the_boundaries_the_definitions_name():
     truth[:500, 2] = np.radians(1.0)
     for m in both(episode(truth=truth)):
         assert m["t_converge_s"] == 5.0 and m["converged"]
+    truth = np.zeros((1000, 6))
+    truth[:, 0] = 0.01  # "|theta - theta_d| < 0.01 rad": exactly 0.01 rad is outside
+    for m in both(episode(truth=truth)):
+        assert m["t_converge_s"] is None
+
+
+def test_no_turn_radius_without_turning():
+    for omega, v in ((0.0, 0.0), (1e-7, 0.5), (-1e-7, 0.5)):  # below 1e-6 rad/s: going straight
+        truth = np.zeros((10, 6))
+        truth[-1, 3], truth[-1, 4] = omega, v
+        for m in both(episode(10, truth=truth)):
+            assert m["turn_radius_m"] == math.inf
 
 
 def test_only_the_first_sample_outside_converges_one_step_later():
@@ -96,6 +108,8 @@ def test_a_fall_has_no_convergence_and_is_marked_fell_a_divergence_is_not():
     for m in both(diverged):
         assert not m["fell"] and m["error"] == "boom"
     assert metrics.summarize_arrays(episode())["error"] is None
+    for status in ("ok", "interrupted", "error"):
+        assert not any(m["fell"] for m in both(episode(status=status)))
 
 
 def test_rms_after_10_s_peak_torque_saturation_and_final_values():
