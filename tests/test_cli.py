@@ -139,9 +139,12 @@ def test_ctrl_c_is_exit_130_and_resume_finishes_the_work(tmp_path, command):
         args += ["--worst", "0", "--out", str(out)]
         csv_path = out / "episodes.csv"
         done = lambda: max(0, len(csv_path.read_text().splitlines()) - 1) if csv_path.exists() else 0  # noqa: E731
+    # SIGINT as a terminal delivers it, even when the test runner (pytest-xdist) ignores it: an
+    # ignored SIGINT is inherited, and Python then installs no KeyboardInterrupt handler.
     proc = subprocess.Popen(
-        [sys.executable, "-m", "wipmj", *args, "--quiet"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
-    )
+        [sys.executable, "-m", "wipmj", *args, "--quiet"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+    )  # fmt: skip
     deadline = time.time() + 120
     while done() == 0 and time.time() < deadline and proc.poll() is None:
         time.sleep(0.05)
