@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 
+import numba
 import numpy as np
 
 from wipmj.runner import Episode
@@ -36,74 +37,83 @@ def time_to_converge(ep: Episode) -> float | None:
     return 0.0 if len(outside) == 0 else float(ep.t[outside[-1] + 1])
 
 
+# Running's accumulators (one float array, so one compiled pass over a block updates them all).
+A_MAX_TILT, A_LATE_N, A_LATE_TILT_SQ, A_LATE_HEADING_SQ, A_PEAK, A_TORQUE_SQ, A_SAT, A_LAST_OUT, A_LAST_IN = range(9)
+A_EST = 9  # 6 estimator error sums of squares follow
+
+
+@numba.njit(cache=True, nogil=True)
+def _take_in(truth, reference, tau, saturated, estimate, k0, dt, acc):
+    """One pass over a block's rows (steps k0, k0 + 1, ...): the same definitions as summarize_arrays."""
+    for i in range(truth.shape[0]):
+        tilt = np.degrees(truth[i, 2])
+        heading = truth[i, 0] - reference[i, 0]
+        inside = abs(tilt) < TILT_TOL_DEG and abs(heading) < HEADING_TOL_RAD
+        if not inside:
+            acc[A_LAST_OUT] = k0 + i
+        acc[A_LAST_IN] = 1.0 if inside else 0.0
+        if (k0 + i) * dt >= 10.0:
+            acc[A_LATE_N] += 1.0
+            acc[A_LATE_TILT_SQ] += tilt * tilt
+            acc[A_LATE_HEADING_SQ] += heading * heading
+        if abs(tilt) > acc[A_MAX_TILT] or tilt != tilt:  # a NaN stays
+            acc[A_MAX_TILT] = abs(tilt)
+        for j in range(2):
+            u = tau[i, j]
+            if abs(u) > acc[A_PEAK] or u != u:
+                acc[A_PEAK] = abs(u)
+            acc[A_TORQUE_SQ] += u * u
+        if saturated[i, 0] > 0.5 or saturated[i, 1] > 0.5:
+            acc[A_SAT] += 1.0
+        for j in range(6):
+            e = estimate[i, j] - truth[i, j]
+            acc[A_EST + j] += e * e
+
+
 class Running:
     """The figures of summarize_arrays(), taken in block by block as the episode runs, so a run of any
     length needs none of its arrays (runner.run_episode feeds it). Same definitions as
-    summarize_arrays; tests/test_runner_memory.py checks the two agree."""
+    summarize_arrays; tests/test_runner_memory.py and tests/test_metrics.py check the two agree."""
 
     def __init__(self, dt: float):
         self.dt = dt
         self.n = 0
-        self.max_tilt_deg = -math.inf
-        self.late_n = 0
-        self.late_tilt_sq = self.late_heading_sq = 0.0
-        self.torque_peak = 0.0
-        self.torque_sq = 0.0
-        self.saturated_steps = 0
-        self.est_err_sq = np.zeros(6)
-        self.last_outside = -1  # last step outside the tolerances
-        self.last_inside = False
+        self.acc = np.zeros(A_EST + 6)
+        self.acc[A_MAX_TILT], self.acc[A_LAST_OUT] = -math.inf, -1.0
         self.final_truth = np.full(6, np.nan)
         self.final_estimates = None
 
     def update(self, rec: dict, k0: int) -> None:
         """Take in the block of steps k0, k0 + 1, ... (rec: the runner's arrays of that block)."""
         truth = rec["truth"]
-        m = len(truth)
-        if m == 0:
+        if len(truth) == 0:
             return
-        t = (k0 + np.arange(m)) * self.dt
-        tilt_deg = np.degrees(truth[:, 2])
-        heading_err = truth[:, 0] - rec["reference"][:, 0]
-        inside = (np.abs(tilt_deg) < TILT_TOL_DEG) & (np.abs(heading_err) < HEADING_TOL_RAD)
-        outside = np.flatnonzero(~inside)
-        if len(outside):
-            self.last_outside = k0 + int(outside[-1])
-        self.last_inside = bool(inside[-1])
-        late = t >= 10.0
-        self.late_n += int(late.sum())
-        self.late_tilt_sq += float(np.sum(np.square(tilt_deg[late])))
-        self.late_heading_sq += float(np.sum(np.square(heading_err[late])))
-        self.max_tilt_deg = float(np.maximum(self.max_tilt_deg, np.abs(tilt_deg).max()))  # NaN stays NaN
-        tau = rec["tau_wheels"]
-        self.torque_peak = float(np.maximum(self.torque_peak, np.abs(tau).max()))
-        self.torque_sq += float(np.sum(np.square(tau)))
-        self.saturated_steps += int((rec["saturated"] > 0.5).any(axis=1).sum())
-        self.est_err_sq += np.sum(np.square(rec["estimate"] - truth), axis=0)
+        _take_in(truth, rec["reference"], rec["tau_wheels"], rec["saturated"], rec["estimate"], k0, self.dt, self.acc)
         self.final_truth = truth[-1].copy()
         self.final_estimates = rec["estimates"][-1].copy()
-        self.n += m
+        self.n += len(truth)
 
     def result(self, ep: Episode) -> dict:
         """summarize()'s dict, for the episode the blocks came from."""
-        n = self.n
+        n, acc = self.n, self.acc
         t_c = None
-        if ep.status == "ok" and n and self.last_inside:
-            t_c = (self.last_outside + 1) * self.dt if self.last_outside >= 0 else 0.0
+        if ep.status == "ok" and n and acc[A_LAST_IN]:
+            t_c = (int(acc[A_LAST_OUT]) + 1) * self.dt if acc[A_LAST_OUT] >= 0 else 0.0
 
         def rms(sq, count):
             return math.sqrt(sq / count) if count else float("nan")
 
+        late = int(acc[A_LATE_N])
         return _summary(
             ep,
             t_c,
-            max_tilt=self.max_tilt_deg if n else float("nan"),
-            rms_tilt_late=rms(self.late_tilt_sq, self.late_n),
-            rms_heading_late=rms(self.late_heading_sq, self.late_n),
-            peak=self.torque_peak,
-            rms_torque=rms(self.torque_sq, 2 * n),
-            saturation=self.saturated_steps / n if n else 0.0,
-            est_rms=[rms(v, n) for v in self.est_err_sq],
+            max_tilt=float(acc[A_MAX_TILT]) if n else float("nan"),
+            rms_tilt_late=rms(acc[A_LATE_TILT_SQ], late),
+            rms_heading_late=rms(acc[A_LATE_HEADING_SQ], late),
+            peak=float(acc[A_PEAK]),
+            rms_torque=rms(acc[A_TORQUE_SQ], 2 * n),
+            saturation=acc[A_SAT] / n if n else 0.0,
+            est_rms=[rms(v, n) for v in acc[A_EST:]],
             final=self.final_truth,
             final_estimates=self.final_estimates if n else None,
         )

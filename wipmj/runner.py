@@ -124,8 +124,8 @@ def run_episode(
     # Sensors, contact forces and MuJoCo coordinates are only for logs: recorded on the steps a sink logs.
     record_every = math.gcd(*(getattr(s, "log_every", 1) for s in sinks)) if sinks else 0
     block = max(1, int(round(BLOCK_S / dt)))
-    buf, extra_buf, rec = _record_buffers(block, len(controller.state_names), record_every)
-    collect = _Collector(rec, sinks, dt, n, keep)
+    buf, extra_buf, rec = buffers = _record_buffers(block, len(controller.state_names), record_every)
+    collect = _Collector(buffers, sinks, dt, n, keep)
     run = _run_compiled if engine == "compiled" else _run_python
     interrupted = _catch_sigint()
     try:
@@ -164,32 +164,30 @@ def _note_python_engine(name: str) -> None:
         sys.stderr.write(f"wipmj: controller {name!r} has no compiled form; it runs on the Python engine\n")
 
 
+_LAYOUT = (("truth", 6), ("estimate", 6), ("reference", 6), ("tau_generalized", 2), ("tau_wheels", 2),
+           ("saturated", 2), ("lyapunov", 1))  # then ("estimates", k_state)  # fmt: skip
+_EXTRAS = (("sensors", SENSOR_SIZE), ("normal_forces", 2), ("qpos", 9), ("qvel", 8))
+
+
 def _record_buffers(n: int, k_state: int, record_every: int):
     """(buf, extra_buf, rec) for n steps (one block): one flat row per step (a single numpy write)
     and named column views. Without a sink that records the extras they stay NaN."""
-    layout = [
-        ("truth", 6),
-        ("estimate", 6),
-        ("reference", 6),
-        ("tau_generalized", 2),
-        ("tau_wheels", 2),
-        ("saturated", 2),
-        ("lyapunov", 1),
-        ("estimates", k_state),
-    ]
-    extras = [("sensors", SENSOR_SIZE), ("normal_forces", 2), ("qpos", 9), ("qvel", 8)]
-    buf = np.full((n, sum(w for _, w in layout)), np.nan)
-    width = sum(w for _, w in extras)
-    extra_buf = np.full((n, width), np.nan)
+    buf = np.full((n, sum(w for _, w in _LAYOUT) + k_state), np.nan)
+    extra_buf = np.full((n, sum(w for _, w in _EXTRAS)), np.nan)
+    return buf, extra_buf, _views(buf, extra_buf, k_state)
+
+
+def _views(buf: np.ndarray, extra_buf: np.ndarray, k_state: int) -> dict:
+    """The named columns of the runner's row layout (engine.py writes the same layout)."""
     rec, col = {}, 0
-    for name, w in layout:
+    for name, w in (*_LAYOUT, ("estimates", k_state)):
         rec[name] = buf[:, col] if name == "lyapunov" else buf[:, col : col + w]
         col += w
     col = 0
-    for name, w in extras:
+    for name, w in _EXTRAS:
         rec[name] = extra_buf[:, col : col + w]
         col += w
-    return buf, extra_buf, rec
+    return rec
 
 
 def _run_python(
@@ -348,16 +346,21 @@ def _run_compiled(
 
 class _Collector:
     """Where each recorded block goes: the sinks, the running summary, and the kept arrays (a
-    copy of every m-th step, at most `keep` samples in all); then the buffers are reused."""
+    copy of every m-th row of the two buffers, at most `keep` samples in all); then the buffers
+    are reused."""
 
-    def __init__(self, rec: dict, sinks, dt: float, n: int, keep: int):
+    def __init__(self, buffers, sinks, dt: float, n: int, keep: int):
         from wipmj.metrics import Running
 
-        self.rec, self.sinks = rec, sinks
+        self.buf, self.extra_buf, self.rec = buffers
+        self.k_state = self.buf.shape[1] - sum(w for _, w in _LAYOUT)
+        self.sinks = sinks
         self.running = Running(dt)
         self.every = max(1, math.ceil(n / keep)) if keep > 0 else 0
-        self.kept: list[dict] = []
-        self.kept_steps: list[np.ndarray] = []
+        rows = math.ceil(n / self.every) if self.every else 0
+        # Allocated once (np.empty: pages are touched only as rows are written), filled block by block.
+        self.kept = (np.empty((rows, self.buf.shape[1])), np.empty((rows, self.extra_buf.shape[1])))
+        self.n_kept = 0
 
     def block(self, k0: int, k1: int) -> None:
         m = k1 - k0
@@ -367,15 +370,15 @@ class _Collector:
         self.running.update(view, k0)
         if self.every:
             first = (-k0) % self.every
-            self.kept.append({name: v[first :: self.every].copy() for name, v in view.items()})
-            self.kept_steps.append(np.arange(k0 + first, k1, self.every))
+            rows = slice(self.n_kept, self.n_kept + len(range(first, m, self.every)))
+            self.kept[0][rows] = self.buf[first : m : self.every]
+            self.kept[1][rows] = self.extra_buf[first : m : self.every]
+            self.n_kept = rows.stop
 
     def arrays(self) -> tuple[np.ndarray, dict]:
-        """(kept step indices, kept arrays) of the whole episode."""
-        if not self.kept:
-            return np.zeros(0, dtype=np.int64), {name: v[:0].copy() for name, v in self.rec.items()}
-        steps = np.concatenate(self.kept_steps)
-        return steps, {name: np.concatenate([b[name] for b in self.kept]) for name in self.rec}
+        """(kept step indices, kept arrays by name) of the whole episode."""
+        steps = np.arange(self.n_kept, dtype=np.int64) * max(self.every, 1)
+        return steps, _views(self.kept[0][: self.n_kept], self.kept[1][: self.n_kept], self.k_state)
 
 
 def _finish(plant, controller, scenario, collect, status, stop, flushed, x, dt, error="") -> Episode:
