@@ -125,3 +125,13 @@ def test_a_plugin_setting_reaches_the_plugin_and_a_built_in_refuses_it(tmp_path,
     params = model.extract_params(model.load_model())
     ctrl = catalog.make_controller("examples/sliding_mode.py:SlidingMode", params, scenario.load(str(sc)).controller)
     assert ctrl.lam == 2.5
+
+
+def test_validate_refuses_a_broken_plugin_before_any_work(tmp_path, capsys):
+    from wipmj.cli import main
+
+    out = tmp_path / "v"
+    assert main(["validate", "--suite", "paper", "--controller", "builtins:slice", "--out", str(out), "--quiet"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("wipmj validate: error: controller plugin 'builtins:slice': the controller lacks name")
+    assert not (out / "logs").exists() or not list((out / "logs").glob("*.mcap"))

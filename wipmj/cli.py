@@ -422,13 +422,19 @@ def cmd_sweep(args) -> int:
 
 
 def _check_controller(spec: str) -> None:
-    """UsageError for an unknown built-in name; a plugin's module is imported and its NAME looked up
-    here, so a missing one is one line before any work (PluginError). NAME is not called: the
-    workers build it, and what it imports (torch, say) must not be set up before they fork."""
+    """UsageError for an unknown built-in name; a plugin is built once, in a fresh process (spawned,
+    not forked), so a broken one is one line before any work (PluginError) and what it imports
+    (torch, say) is never set up in this process before the workers fork."""
+    import multiprocessing
+
     from wipmj import catalog, plugins
 
     if plugins.is_plugin(spec):
-        plugins.find(spec)
+        plugins.find(spec)  # a missing file or name: said at once, without a process
+        with multiprocessing.get_context("spawn").Pool(1) as pool:
+            problem = pool.apply(plugins.problem, (spec,))
+        if problem:
+            raise plugins.PluginError(problem)
     elif spec not in catalog.CONTROLLERS:
         raise UsageError(
             f"unknown controller {spec!r}; available: {', '.join(catalog.CONTROLLERS)} or a plugin FILE.py:NAME"

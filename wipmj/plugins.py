@@ -62,6 +62,17 @@ def load(spec: str, params, overrides: dict | None = None):
     return ctrl
 
 
+def problem(spec: str) -> str | None:
+    """What is wrong with a plugin, built for the robot of models/wip.xml and an empty config (None: nothing)."""
+    from wipmj import model
+
+    try:
+        load(spec, model.extract_params(model.load_model()), {})
+    except PluginError as exc:
+        return str(exc)
+    return None
+
+
 def _module(target: str):
     if target.endswith(".py"):
         path = Path(target)
