@@ -71,7 +71,7 @@ class WheeledPendulumEnv(gymnasium.Env):
         limit = np.float32(self.tau_max)
         self.action_space = spaces.Box(-limit, limit, (2,), np.float32)
         self.observation_space = spaces.Box(-np.inf, np.inf, (OBS_SIZE,), np.float32)
-        self.buf, _, _ = _record_buffers(self.frame_skip, 0, 0)
+        self.buf, _, _ = _record_buffers(self.frame_skip, 0)
         self._renderer = None
         self.comp = None
 

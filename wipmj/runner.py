@@ -124,7 +124,7 @@ def run_episode(
     # Sensors, contact forces and MuJoCo coordinates are only for logs: recorded on the steps a sink logs.
     record_every = math.gcd(*(getattr(s, "log_every", 1) for s in sinks)) if sinks else 0
     block = max(1, int(round(BLOCK_S / dt)))
-    buf, extra_buf, rec = buffers = _record_buffers(block, len(controller.state_names), record_every)
+    buf, extra_buf, rec = buffers = _record_buffers(block, len(controller.state_names))
     collect = _Collector(buffers, sinks, dt, n, keep)
     run = _run_compiled if engine == "compiled" else _run_python
     interrupted = _catch_sigint()
@@ -169,7 +169,7 @@ _LAYOUT = (("truth", 6), ("estimate", 6), ("reference", 6), ("tau_generalized", 
 _EXTRAS = (("sensors", SENSOR_SIZE), ("normal_forces", 2), ("qpos", 9), ("qvel", 8))
 
 
-def _record_buffers(n: int, k_state: int, record_every: int):
+def _record_buffers(n: int, k_state: int):
     """(buf, extra_buf, rec) for n steps (one block): one flat row per step (a single numpy write)
     and named column views. Without a sink that records the extras they stay NaN."""
     buf = np.full((n, sum(w for _, w in _LAYOUT) + k_state), np.nan)
