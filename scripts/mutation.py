@@ -34,13 +34,18 @@ MODULES = {
     "wipmj/estimator.py": ["tests/test_model.py", "tests/test_closed_loop.py"],
     "wipmj/metrics.py": ["tests/test_metrics.py", "tests/test_runner_memory.py", "tests/test_closed_loop.py"],
     "wipmj/compare.py": ["tests/test_metrics.py", "tests/test_validate.py"],
-    "wipmj/validate.py": ["tests/test_validate.py"],
+    "wipmj/validate.py": ["tests/test_validate.py", "tests/test_metrics.py"],
     "wipmj/sweep.py": ["tests/test_sweep.py"],
     "wipmj/protowire.py": ["tests/test_protowire.py", "tests/test_viewer_schemas.py", "tests/test_logging.py"],
-    "wipmj/mcaplog.py": ["tests/test_logging.py", "tests/test_viewer_schemas.py"],
-    "wipmj/sensors.py": ["tests/test_faults.py", "tests/test_properties.py"],
-    "wipmj/faults.py": ["tests/test_faults.py"],
-    "controllers/laws.py": ["tests/test_controllers.py", "tests/test_claims.py"],
+    "wipmj/mcaplog.py": ["tests/test_logging.py", "tests/test_viewer_schemas.py", "tests/test_disk_full.py"],
+    "wipmj/sensors.py": ["tests/test_sensors.py", "tests/test_faults.py", "tests/test_runner_memory.py"],
+    "wipmj/faults.py": ["tests/test_sensors.py", "tests/test_faults.py", "tests/test_runner_memory.py"],
+    "wipmj/analytic.py": ["tests/test_analytic.py", "tests/test_model.py", "tests/test_controllers.py"],
+    "wipmj/plants.py": ["tests/test_closed_loop.py", "tests/test_faults.py", "tests/test_analytic.py"],
+    "wipmj/runner.py": ["tests/test_closed_loop.py", "tests/test_runner_memory.py", "tests/test_api.py"],
+    "wipmj/engine.py": ["tests/test_engine.py", "tests/test_closed_loop.py", "tests/test_gym.py"],
+    "controllers/laws.py": ["tests/test_controllers.py", "tests/test_claims.py", "tests/test_closed_loop.py"],
+    "controllers/backstepping.py": ["tests/test_controllers.py", "tests/test_closed_loop.py", "tests/test_batch.py"],
     "controllers/lqr.py": ["tests/test_controllers.py", "tests/test_closed_loop.py"],
 }
 EXCLUDED_OPERATORS = [
@@ -92,14 +97,15 @@ def _sample(session: Path, cfg: Path, tree: Path, max_mutants: int | None, seed:
             )
 
 
-def mutate(module: str, timeout: float, max_mutants: int | None = None) -> dict:
-    """Run one module's mutants in its own worktree; the result dict for the JSON report."""
+def mutate(module: str, rev: str, timeout: float, max_mutants: int | None = None, confirm: bool = True) -> dict:
+    """Run one module's mutants in its own worktree of commit rev; the result dict for the JSON report."""
     work = Path(tempfile.mkdtemp(prefix="wipmj-mutation-"))
     tree = work / "tree"
-    subprocess.run(["git", "worktree", "add", "--detach", str(tree), "HEAD"], cwd=ROOT, check=True, capture_output=True)
+    subprocess.run(["git", "worktree", "add", "--detach", str(tree), rev], cwd=ROOT, check=True, capture_output=True)
     try:
         cfg, session = work / "config.toml", work / "session.sqlite"
-        cfg.write_text(_config(module, MODULES[module], timeout))
+        tests = [t for t in MODULES[module] if (tree / t).exists()]  # an older commit may lack a newer test
+        cfg.write_text(_config(module, tests, timeout))
         t0 = time.time()
         for cmd in (["cosmic-ray", "init", str(cfg), str(session)], ["cr-filter-operators", str(session), str(cfg)]):
             r = _run([str(Path(PY).parent / cmd[0]), *cmd[1:]], tree)
@@ -120,12 +126,14 @@ def mutate(module: str, timeout: float, max_mutants: int | None = None) -> dict:
                 killed += 1
                 continue
             survivors.append({"diff": result.get("diff", ""), "job_id": job["job_id"]})
-        confirmed = [s for s in survivors if not _killed_by_full_run(tree, s, work)]
+        confirmed = [s for s in survivors if not (confirm and _killed_by_full_run(tree, s, work))]
         killed += len(survivors) - len(confirmed)
         total = killed + len(confirmed)
         return {
             "module": module,
-            "tests": MODULES[module],
+            "commit": rev,
+            "tests": tests,
+            "confirmed_by_full_run": confirm,
             "mutants": total,
             "killed": killed,
             "survived": len(confirmed),
@@ -162,12 +170,20 @@ def main() -> None:
     parser.add_argument(
         "--max-mutants", type=int, help="a random sample of this many mutants per module (default: all)"
     )
+    parser.add_argument("--rev", default="HEAD", help="the commit to mutate (default: HEAD when the run starts)")
+    parser.add_argument(
+        "--no-confirm",
+        action="store_true",
+        help="count the covering tests' survivors as survivors without the whole default run (a lower bound)",
+    )
     parser.add_argument("--out", default="mutation.json")
     args = parser.parse_args()
     modules = args.module or sorted(MODULES)
+    git = ["git", "rev-parse", args.rev]
+    rev = subprocess.run(git, cwd=ROOT, check=True, capture_output=True, text=True).stdout.strip()
     results = []
     with concurrent.futures.ThreadPoolExecutor(args.jobs) as pool:
-        for r in pool.map(lambda m: mutate(m, args.timeout, args.max_mutants), modules):
+        for r in pool.map(lambda m: mutate(m, rev, args.timeout, args.max_mutants, not args.no_confirm), modules):
             results.append(r)
             Path(args.out).write_text(json.dumps(results, indent=2) + "\n")  # as each module finishes
     for r in results:

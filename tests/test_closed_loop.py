@@ -69,12 +69,20 @@ def test_a_forward_push_first_speeds_the_robot_forward():
     assert gained > 0.5 * push.push["force_n"] * push.push["duration_s"] / 26.0
 
 
-def test_payload_changes_the_plant_mass_at_its_time():
+@pytest.mark.parametrize("plant_name", plants.PLANTS)
+def test_payload_scales_the_body_mass_and_inertia_at_its_time(plant_name):
+    # models/wip.xml: the body is a 20 kg box of 0.2 x 0.5 x 0.8 m, so I = m/12 (b^2 + c^2) about its
+    # CoM; the payload (x 1.5 at 5 s) makes it 30 kg with 1.5 times each inertia, wheels untouched.
     sc = scenario.load("payload")
-    plant = plants.make_plant("full")
-    m0 = plant.params.M
-    run_episode(plant, catalog.make_controller("backstepping", plant.params), scenario.replace_duration(sc, 6.0))
-    assert plant.params.M == pytest.approx(1.5 * m0)
+    assert sc.payload == {"t_s": 5.0, "mass_factor": 1.5}
+    box = np.array([0.5**2 + 0.8**2, 0.2**2 + 0.8**2, 0.2**2 + 0.5**2]) / 12
+    plant = plants.make_plant(plant_name)
+    for t_end, mass in [(4.99, 20.0), (5.01, 30.0)]:
+        run_episode(plant, catalog.make_controller("backstepping", plant.params), scenario.replace_duration(sc, t_end))
+        p = plant.params
+        assert p.M == pytest.approx(mass, rel=1e-12), t_end
+        np.testing.assert_allclose([p.Ixx, p.Iyy, p.Izz], mass * box, rtol=1e-9)
+        assert (p.m, p.Ja, p.L) == pytest.approx((2.0, 0.04, 0.4))
 
 
 @pytest.mark.parametrize("controller", catalog.CONTROLLERS)

@@ -8,6 +8,7 @@ import re
 
 import numpy as np
 import pytest
+import scipy.linalg
 
 from controllers import AdaptiveBackstepping, BacksteppingConfig, RampHeading, Reference, laws
 from wipmj import analytic, model
@@ -236,3 +237,78 @@ def test_mixer_round_trip_and_saturation_flags():
     assert mixer.to_generalized(1.0, 3.0) == pytest.approx((P.D * 2 / (2 * P.R), 4 / P.R))
     tl, tr, sl, sr = mixer.saturate(25.0, -3.0)
     assert (tl, tr, sl, sr) == (P.tau_max, -3.0, True, False)
+
+
+def test_lqr_gain_equals_the_one_of_a_hand_linearisation():
+    # Forward/tilt of the full model at rest upright, by hand from the robot's numbers (docs/model.md):
+    #   m22 v' + ML a''  =  tau2      - 2B/R (v/R - a')     (wheel force, hinge friction on the wheels)
+    #   ML v' + m33 a'' = -R tau2 + 2B (v/R - a') + ML g a  (the motors' reaction on the body, gravity)
+    # with m22 = M + 2m + 2Ja/R^2, m33 = M L^2 + Iyy, Iyy of the 0.2 x 0.5 x 0.8 m, 20 kg box.
+    from controllers.lqr import Lqr, LqrConfig
+    from wipmj import catalog
+
+    M, m, R, L, B, g = 20.0, 2.0, 0.2, 0.4, 0.05, 9.81
+    Ja, Iyy = m * R**2 / 2, M * (0.2**2 + 0.8**2) / 12
+    m22, ML, m33 = M + 2 * m + 2 * Ja / R**2, M * L, M * L**2 + Iyy
+    mass = np.array([[m22, ML], [ML, m33]])
+    # rows: generalized force on (v, alpha) per unit of (alpha, alpha_dot, v) and of tau2
+    force_x = np.array([[0.0, 2 * B / R, -2 * B / R**2], [ML * g, -2 * B, 2 * B / R]])
+    force_u = np.array([[1.0], [-R]])
+    acc_x, acc_u = np.linalg.solve(mass, force_x), np.linalg.solve(mass, force_u)
+    A = np.array([[0.0, 1.0, 0.0], acc_x[1], acc_x[0]])
+    Bm = np.array([[0.0], acc_u[1], acc_u[0]])
+    A_code, B_code = catalog.linearise_forward_tilt(P)
+    np.testing.assert_allclose(A_code, A, rtol=1e-6, atol=1e-8)
+    np.testing.assert_allclose(B_code, Bm, rtol=1e-6, atol=1e-10)
+    lqr = catalog.make_controller("lqr", P)
+    cfg = LqrConfig()
+    Q, Rw = np.diag([cfg.q_alpha, cfg.q_alpha_dot, cfg.q_v]), cfg.r_tau2
+    # The optimal gain makes the closed loop stable, and the cost x0^T P x0 of the closed loop is what
+    # integrating x^T Q x + R u^2 along it gives (an independent check of P and of K = R^-1 B^T P).
+    K = lqr.K.reshape(1, 3)
+    closed = A - Bm @ K
+    assert np.all(np.linalg.eigvals(closed).real < 0)
+    x0, dt = np.array([0.1, 0.0, 0.0]), 1e-3
+    step = scipy.linalg.expm(closed * dt)
+    xs = [x0]
+    for _ in range(30000):
+        xs.append(step @ xs[-1])
+    xs = np.array(xs)
+    cost = np.trapezoid(np.einsum("ti,ij,tj->t", xs, Q, xs) + Rw * (xs @ K.ravel()) ** 2, dx=dt)
+    assert cost == pytest.approx(x0 @ lqr._P @ x0, rel=1e-4)
+
+    def cost_of(gain):  # x0^T X x0 with (A - B k)^T X + X (A - B k) = -(Q + k^T R k)
+        a = A - Bm @ gain
+        assert np.all(np.linalg.eigvals(a).real < 0)  # the formula holds for a stable loop only
+        return x0 @ scipy.linalg.solve_continuous_lyapunov(a.T, -(Q + Rw * gain.T @ gain)) @ x0
+
+    # ... and no nearby gain does better: each gain perturbed either way costs more.
+    assert cost_of(K) == pytest.approx(cost, rel=1e-4)
+    for dk in np.eye(3):
+        for sign in (1, -1):
+            assert cost_of(K + sign * 0.05 * np.abs(K).max() * dk) > cost
+    assert Lqr(A, Bm, 1.0).K == pytest.approx(lqr.K, rel=1e-5)
+
+
+def test_lqr_law_by_hand():
+    # tau2 = -K x with x = [alpha - alpha_d, alpha_dot - alpha_dot_d, v - v_d]; tau1 = m11 (theta_dd_d
+    # - kp e - kd e_dot); lyapunov x^T P x / 2.
+    k, p = np.array([2.0, 3.0, 5.0]), np.array([[1.0, 0.5, 0.0], [0.5, 2.0, 0.0], [0.0, 0.0, 4.0]])
+    tau1, tau2, lyap = laws.lqr_law(
+        k, p, 1.5, 25.0, 10.0, 0.3, 0.2, 0.7, 0.1, -0.4, (0.1, 0.4, 0.05, 0.0), (0.02, 0.1, 0.0, 0.0), 0.5
+    )
+    x = np.array([0.08, -0.5, 0.2])
+    assert tau2 == pytest.approx(-(2 * 0.08 - 3 * 0.5 + 5 * 0.2))
+    assert tau1 == pytest.approx(1.5 * (0.05 - 25 * 0.2 - 10 * (0.2 - 0.4)))
+    assert lyap == pytest.approx(0.5 * (0.08**2 + 2 * 0.5 * 0.08 * -0.5 + 2 * 0.25 + 4 * 0.04))
+    assert lyap == pytest.approx(0.5 * x @ p @ x)
+
+
+def test_speed_filter_by_hand():
+    # Raw tilt command clip(k_v (v_d - v), +-alpha_max), then a_ddd = w^3 (raw - a) - 3 w^2 a_d - 3 w a_dd.
+    a_dot, a_ddot, a_dddot = laws.speed_filter(0.5, 2.0, 0.1, 1.0, 0.8, 0.02, 0.3, -0.4)
+    assert (a_dot, a_ddot) == (0.3, -0.4)
+    assert a_dddot == pytest.approx(8 * (0.1 - 0.02) - 12 * 0.3 + 6 * 0.4)  # raw = 0.5 * 0.2 = 0.1
+    assert laws.speed_filter(0.5, 2.0, 0.05, 1.0, 0.8, 0.0, 0.0, 0.0)[2] == pytest.approx(8 * 0.05)  # clipped
+    assert laws.speed_filter(0.5, 2.0, 0.05, -1.0, 0.8, 0.0, 0.0, 0.0)[2] == pytest.approx(-8 * 0.05)
+    assert laws.speed_filter(0.5, 2.0, 0.5, 0.0, 0.4, 0.0, 0.0, 0.0)[2] == pytest.approx(8 * -0.2)
