@@ -121,10 +121,10 @@ def test_a_kick_is_applied_at_its_step_and_removed_after_its_duration():
             on[k] = plant.calls.pop()
     assert on == {6000: (40.0, True), 6200: (0.0, True)}
     # A kick shorter than a step still lasts one step.
-    short, plant = Faults({"kick": {"t_s": 0.01, "duration_s": 1e-5, "force_n": 5.0, "lateral": False}}, 1e-3), ForceRecorder()
+    short = Faults({"kick": {"t_s": 0.01, "duration_s": 1e-5, "force_n": 5.0, "lateral": False}}, 1e-3)
+    plant, on = ForceRecorder(), {}
     for k in range(20):
-        f_calls = len(plant.calls)
         short.forces(k, plant)
-        if len(plant.calls) > f_calls:
-            on[k] = plant.calls[-1]
-    assert on[10] == (5.0, False) and on[11] == (0.0, False)
+        if plant.calls:
+            on[k] = plant.calls.pop()
+    assert on == {10: (5.0, False), 11: (0.0, False)}
