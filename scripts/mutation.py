@@ -34,7 +34,7 @@ MODULES = {
     "wipmj/estimator.py": ["tests/test_model.py", "tests/test_closed_loop.py"],
     "wipmj/metrics.py": ["tests/test_metrics.py", "tests/test_runner_memory.py", "tests/test_closed_loop.py"],
     "wipmj/compare.py": ["tests/test_metrics.py", "tests/test_validate.py"],
-    "wipmj/validate.py": ["tests/test_validate.py", "tests/test_metrics.py"],
+    "wipmj/validate.py": ["tests/test_criteria.py", "tests/test_validate.py", "tests/test_metrics.py"],
     "wipmj/sweep.py": ["tests/test_sweep.py"],
     "wipmj/protowire.py": ["tests/test_protowire.py", "tests/test_viewer_schemas.py", "tests/test_logging.py"],
     "wipmj/mcaplog.py": ["tests/test_logging.py", "tests/test_viewer_schemas.py", "tests/test_disk_full.py"],
