@@ -2,11 +2,14 @@
 
 import csv
 import json
+import math
 from pathlib import Path
 
+import numpy as np
 import pytest
+import scipy.stats
 
-from wipmj import sweep
+from wipmj import batch, sweep
 from wipmj.cli import main
 
 SHORT = (
@@ -242,3 +245,76 @@ def test_a_full_disk_mid_row_is_one_line_and_resume_completes_the_csv(tmp_path, 
     monkeypatch.undo()
     assert main([*base, "--out", str(part), "--resume"]) == 0
     assert strip(rows(part / "episodes.csv")) == strip(rows(tmp_path / "full" / "episodes.csv"))
+
+
+def test_designs_by_hand():
+    grid = dict([sweep.parse_spec("friction=grid:0.5,1.5,3"), sweep.parse_spec("gain_scale=2")])
+    assert sweep.design(grid, None, 0) == [
+        {"gain_scale": 2.0, "friction": 0.5},
+        {"gain_scale": 2.0, "friction": 1.0},
+        {"gain_scale": 2.0, "friction": 1.5},
+    ]
+    two = dict([sweep.parse_spec("friction=grid:0.5,1,2"), sweep.parse_spec("alpha0_deg=grid:0,10,2")])
+    assert sweep.design(two, None, 0) == [
+        {"friction": f, "alpha0_deg": a} for f in (0.5, 1.0) for a in (0.0, 10.0)
+    ]  # every combination, the first variable slowest
+    assert sweep.design(dict([sweep.parse_spec("friction=grid:0.7,0.7,1")]), None, 0) == [{"friction": 0.7}]
+    rand = dict([sweep.parse_spec("alpha0_deg=uniform:5,6"), sweep.parse_spec("friction=choice:0.2,0.9")])
+    d = sweep.design(rand, 400, seed=4)
+    assert len(d) == 400 and all(5 <= e["alpha0_deg"] <= 6 and e["friction"] in (0.2, 0.9) for e in d)
+    assert 150 < sum(e["friction"] == 0.2 for e in d) < 250  # both choices drawn, about equally
+    assert np.std([e["alpha0_deg"] for e in d]) == pytest.approx(1 / math.sqrt(12), rel=0.1)  # uniform on 1
+    with pytest.raises(sweep.SweepError, match="mix of grid and random"):
+        sweep.design(dict([sweep.parse_spec("gain_scale=grid:1,2,2"), sweep.parse_spec("friction=choice:1,2")]), 4, 0)
+    for n in (None, 0):
+        with pytest.raises(sweep.SweepError, match="--n N"):
+            sweep.design(rand, n, 0)
+    # Boundaries of the specs: LO = HI is a point; K must be a whole number >= 1; a factor of 0 is refused.
+    assert sweep.parse_spec("alpha0_deg=uniform:4,4") == ("alpha0_deg", ("uniform", 4.0, 4.0))
+    assert sweep.parse_spec("friction=choice:0.3") == ("friction", ("choice", 0.3))
+    assert sweep.parse_spec("alpha0_deg=-5") == ("alpha0_deg", ("fixed", -5.0))
+    for bad in ("friction=grid:0.3,1,2.5", "friction=grid:0.3,1,0", "friction=grid:1,0.3,2", "friction=0",
+                "friction=uniform:0.5", "alpha0_deg=grid:0,1"):  # fmt: skip
+        with pytest.raises(sweep.SweepError):
+            sweep.parse_spec(bad)
+
+
+def test_summary_and_worst_of_a_hand_written_csv(tmp_path):
+    # 8 episodes, 3 converged; one fell, one diverged; a ninth row cut short by a kill is not counted.
+    path = tmp_path / "episodes.csv"
+    header = ",".join(sweep.COLUMNS)
+    rows = []
+    table = [("ok", True, 2.0), ("ok", True, 3.0), ("ok", False, 9.0), ("fell", False, 40.0),
+             ("ok", True, 1.0), ("diverged", False, 12.0), ("ok", False, 7.0), ("ok", False, 8.0)]  # fmt: skip
+    for i, (status, conv, tilt) in enumerate(table):
+        row = {c: "" for c in sweep.COLUMNS}
+        row.update(index=i, chunk=0, status=status, converged=conv, max_abs_tilt_deg=tilt)
+        rows.append(",".join(str(row[c]) for c in sweep.COLUMNS))
+    path.write_text(header + "\n" + "\n".join(rows) + "\n8,0,1.0,2")
+    s = sweep.summarize(path, 1.5, 2)
+    assert (s["n_episodes"], s["n_converged"], s["success_rate"]) == (8, 3, 0.375)
+    assert s["status_counts"] == {"ok": 6, "fell": 1, "diverged": 1}
+    ci = scipy.stats.binomtest(3, 8).proportion_ci(0.95, method="wilson")
+    assert s["success_rate_ci95"] == pytest.approx([ci.low, ci.high]) and (s["elapsed_s"], s["resumed_from"]) == (
+        1.5,
+        2,
+    )
+    # 3 of 8 by the Wilson formula itself: (p + z^2/2n +- z sqrt(p(1-p)/n + z^2/4n^2)) / (1 + z^2/n).
+    z, p, n = 1.959964, 3 / 8, 8
+    mid, half = p + z * z / (2 * n), z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n))
+    assert s["success_rate_ci95"] == pytest.approx([(mid - half) / (1 + z * z / n), (mid + half) / (1 + z * z / n)])
+    # Worst: the fallen ones first (not "ok"), then by the largest peak tilt.
+    assert [int(r["index"]) for r in sweep.worst(path, 4)] == [3, 5, 2, 7]
+    empty = tmp_path / "none.csv"
+    empty.write_text(header + "\n")
+    e = sweep.summarize(empty, 0.0, 0)
+    assert e["n_episodes"] == 0 and math.isnan(e["success_rate"]) and e["success_rate_ci95"] == [0.0, 1.0]
+
+
+def test_a_result_row_has_each_summary_figure_in_its_column():
+    summary = {k: f"v-{k}" for k in sweep.COLUMNS}
+    result = {"chunk": 7, "indices": [11], "params": [{"friction": 0.4}], "summaries": [summary]}
+    (row,) = sweep._rows(result)
+    assert row["index"] == 11 and row["chunk"] == 7 and row["friction"] == 0.4 and list(row) == sweep.COLUMNS
+    assert all(row[k] == "" for k in batch.VARIABLES if k != "friction")
+    assert all(row[k] == f"v-{k}" for k in sweep.COLUMNS[2 + len(batch.VARIABLES) :])
