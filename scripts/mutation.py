@@ -31,7 +31,7 @@ PY = sys.executable
 # module -> the default-run tests that exercise it (the README's command runs them all)
 MODULES = {
     "wipmj/mixer.py": ["tests/test_mixer.py", "tests/test_controllers.py", "tests/test_analytic.py"],
-    "wipmj/estimator.py": ["tests/test_model.py", "tests/test_closed_loop.py"],
+    "wipmj/estimator.py": ["tests/test_estimator.py", "tests/test_model.py", "tests/test_closed_loop.py"],
     "wipmj/metrics.py": ["tests/test_metrics.py", "tests/test_runner_memory.py", "tests/test_closed_loop.py"],
     "wipmj/compare.py": ["tests/test_metrics.py", "tests/test_validate.py"],
     "wipmj/validate.py": ["tests/test_criteria.py", "tests/test_validate.py", "tests/test_metrics.py"],
