@@ -5,6 +5,7 @@ import copy
 import inspect
 import math
 import re
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -244,7 +245,7 @@ def test_lqr_gain_equals_the_one_of_a_hand_linearisation():
     #   m22 v' + ML a''  =  tau2      - 2B/R (v/R - a')     (wheel force, hinge friction on the wheels)
     #   ML v' + m33 a'' = -R tau2 + 2B (v/R - a') + ML g a  (the motors' reaction on the body, gravity)
     # with m22 = M + 2m + 2Ja/R^2, m33 = M L^2 + Iyy, Iyy of the 0.2 x 0.5 x 0.8 m, 20 kg box.
-    from controllers.lqr import Lqr, LqrConfig
+    from controllers.lqr import Lqr
     from wipmj import catalog
 
     M, m, R, L, B, g = 20.0, 2.0, 0.2, 0.4, 0.05, 9.81
@@ -261,8 +262,22 @@ def test_lqr_gain_equals_the_one_of_a_hand_linearisation():
     np.testing.assert_allclose(A_code, A, rtol=1e-6, atol=1e-8)
     np.testing.assert_allclose(B_code, Bm, rtol=1e-6, atol=1e-10)
     lqr = catalog.make_controller("lqr", P)
-    cfg = LqrConfig()
-    Q, Rw = np.diag([cfg.q_alpha, cfg.q_alpha_dot, cfg.q_v]), cfg.r_tau2
+    # The weights and heading gains docs/controller.md gives: "(Q = diag(100, 1, 10), R = 0.01);
+    # heading tau1 = m11(0)(theta_dd_d - 25 e - 10 e_dot)".
+    doc = (Path(__file__).parents[1] / "docs" / "controller.md").read_text()
+    q = re.search(r"Q = diag\(([\d.]+), ([\d.]+), ([\d.]+)\), R = ([\d.]+)\)", doc)
+    kp, kd = map(float, re.search(r"θ̈d − ([\d.]+) e − ([\d.]+) ė", doc).groups())
+    Q, Rw = np.diag([float(x) for x in q.groups()[:3]]), float(q.group(4))
+    P_hand = scipy.linalg.solve_continuous_are(A, Bm, Q, np.array([[Rw]]))
+    np.testing.assert_allclose(lqr.K, (Bm.T @ P_hand).ravel() / Rw, rtol=1e-5)
+    # The controller's output on a state, by hand: tau2 = -K [alpha - alpha_d, alpha_dot - alpha_dot_d, v - v_d].
+    ref = Reference(theta=(0.2, 0.4, 0.1, 0.0), alpha=(0.01, 0.02, 0.0, 0.0), v_d=0.3)
+    out = lqr.output(0.0, np.array([0.25, 1.0, 0.05]), np.array([0.3, 0.5, -0.1]), ref, lqr.initial_state())
+    x = np.array([0.05 - 0.01, -0.1 - 0.02, 0.5 - 0.3])
+    assert out.tau[1] == pytest.approx(-lqr.K @ x)
+    assert out.tau[0] == pytest.approx(P.m11_upright * (0.1 - kp * 0.05 - kd * (0.3 - 0.4)))
+    assert out.lyapunov == pytest.approx(0.5 * x @ P_hand @ x, rel=1e-5) and len(out.x_dot) == 0
+    assert len(lqr.initial_state()) == lqr.n_adaptive == 0
     # The optimal gain makes the closed loop stable, and the cost x0^T P x0 of the closed loop is what
     # integrating x^T Q x + R u^2 along it gives (an independent check of P and of K = R^-1 B^T P).
     K = lqr.K.reshape(1, 3)
