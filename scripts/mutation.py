@@ -39,14 +39,14 @@ MODULES = {
     "wipmj/protowire.py": ["tests/test_protowire.py", "tests/test_viewer_schemas.py", "tests/test_logging.py"],
     "wipmj/mcaplog.py": ["tests/test_logging.py", "tests/test_viewer_schemas.py", "tests/test_disk_full.py"],
     "wipmj/sensors.py": ["tests/test_sensors.py", "tests/test_faults.py", "tests/test_runner_memory.py"],
-    "wipmj/faults.py": ["tests/test_sensors.py", "tests/test_faults.py", "tests/test_runner_memory.py"],
+    "wipmj/faults.py": ["tests/test_sensors.py", "tests/test_rates.py", "tests/test_faults.py", "tests/test_runner_memory.py"],
     "wipmj/analytic.py": ["tests/test_analytic.py", "tests/test_model.py", "tests/test_controllers.py"],
     "wipmj/plants.py": ["tests/test_closed_loop.py", "tests/test_faults.py", "tests/test_analytic.py"],
-    "wipmj/runner.py": ["tests/test_closed_loop.py", "tests/test_runner_memory.py", "tests/test_api.py"],
-    "wipmj/engine.py": ["tests/test_engine.py", "tests/test_closed_loop.py", "tests/test_gym.py"],
+    "wipmj/runner.py": ["tests/test_rates.py", "tests/test_closed_loop.py", "tests/test_runner_memory.py", "tests/test_api.py"],
+    "wipmj/engine.py": ["tests/test_rates.py", "tests/test_engine.py", "tests/test_closed_loop.py", "tests/test_gym.py"],
     "controllers/laws.py": ["tests/test_controllers.py", "tests/test_claims.py", "tests/test_closed_loop.py"],
     "controllers/backstepping.py": ["tests/test_controllers.py", "tests/test_closed_loop.py", "tests/test_batch.py"],
-    "controllers/lqr.py": ["tests/test_controllers.py", "tests/test_closed_loop.py"],
+    "controllers/lqr.py": ["tests/test_controllers.py", "tests/test_closed_loop.py", "tests/test_gym.py"],
 }
 EXCLUDED_OPERATORS = [
     r"core/ReplaceBinaryOperator_.*_(FloorDiv|Mod|Pow|RShift|LShift|BitOr|BitAnd|BitXor)$",
