@@ -28,25 +28,25 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 PY = sys.executable
-# module -> the default-run tests that exercise it (the README's command runs them all)
+# module -> the default-run tests (in tests/) that exercise it (the README's command runs them all)
 MODULES = {
-    "wipmj/mixer.py": ["tests/test_mixer.py", "tests/test_controllers.py", "tests/test_analytic.py"],
-    "wipmj/estimator.py": ["tests/test_estimator.py", "tests/test_model.py", "tests/test_closed_loop.py"],
-    "wipmj/metrics.py": ["tests/test_metrics.py", "tests/test_runner_memory.py", "tests/test_closed_loop.py"],
-    "wipmj/compare.py": ["tests/test_metrics.py", "tests/test_validate.py"],
-    "wipmj/validate.py": ["tests/test_criteria.py", "tests/test_validate.py", "tests/test_metrics.py"],
-    "wipmj/sweep.py": ["tests/test_sweep.py"],
-    "wipmj/protowire.py": ["tests/test_protowire.py", "tests/test_viewer_schemas.py", "tests/test_logging.py"],
-    "wipmj/mcaplog.py": ["tests/test_logging.py", "tests/test_viewer_schemas.py", "tests/test_disk_full.py"],
-    "wipmj/sensors.py": ["tests/test_sensors.py", "tests/test_faults.py", "tests/test_runner_memory.py"],
-    "wipmj/faults.py": ["tests/test_sensors.py", "tests/test_rates.py", "tests/test_faults.py", "tests/test_runner_memory.py"],
-    "wipmj/analytic.py": ["tests/test_analytic.py", "tests/test_model.py", "tests/test_controllers.py"],
-    "wipmj/plants.py": ["tests/test_closed_loop.py", "tests/test_faults.py", "tests/test_analytic.py"],
-    "wipmj/runner.py": ["tests/test_rates.py", "tests/test_closed_loop.py", "tests/test_runner_memory.py", "tests/test_api.py"],
-    "wipmj/engine.py": ["tests/test_rates.py", "tests/test_engine.py", "tests/test_closed_loop.py", "tests/test_gym.py"],
-    "controllers/laws.py": ["tests/test_controllers.py", "tests/test_claims.py", "tests/test_closed_loop.py"],
-    "controllers/backstepping.py": ["tests/test_controllers.py", "tests/test_closed_loop.py", "tests/test_batch.py"],
-    "controllers/lqr.py": ["tests/test_controllers.py", "tests/test_closed_loop.py", "tests/test_gym.py"],
+    "wipmj/mixer.py": ["test_mixer.py", "test_controllers.py", "test_analytic.py"],
+    "wipmj/estimator.py": ["test_estimator.py", "test_model.py", "test_closed_loop.py"],
+    "wipmj/metrics.py": ["test_metrics.py", "test_runner_memory.py", "test_closed_loop.py"],
+    "wipmj/compare.py": ["test_metrics.py", "test_validate.py"],
+    "wipmj/validate.py": ["test_criteria.py", "test_validate.py", "test_metrics.py"],
+    "wipmj/sweep.py": ["test_sweep.py"],
+    "wipmj/protowire.py": ["test_protowire.py", "test_viewer_schemas.py", "test_logging.py"],
+    "wipmj/mcaplog.py": ["test_logging.py", "test_viewer_schemas.py", "test_disk_full.py"],
+    "wipmj/sensors.py": ["test_sensors.py", "test_faults.py", "test_runner_memory.py"],
+    "wipmj/faults.py": ["test_sensors.py", "test_rates.py", "test_faults.py", "test_runner_memory.py"],
+    "wipmj/analytic.py": ["test_analytic.py", "test_model.py", "test_controllers.py"],
+    "wipmj/plants.py": ["test_closed_loop.py", "test_faults.py", "test_analytic.py"],
+    "wipmj/runner.py": ["test_rates.py", "test_closed_loop.py", "test_runner_memory.py", "test_api.py"],
+    "wipmj/engine.py": ["test_rates.py", "test_engine.py", "test_closed_loop.py", "test_gym.py"],
+    "controllers/laws.py": ["test_controllers.py", "test_claims.py", "test_closed_loop.py"],
+    "controllers/backstepping.py": ["test_controllers.py", "test_closed_loop.py", "test_batch.py"],
+    "controllers/lqr.py": ["test_controllers.py", "test_closed_loop.py", "test_gym.py"],
 }
 EXCLUDED_OPERATORS = [
     r"core/ReplaceBinaryOperator_.*_(FloorDiv|Mod|Pow|RShift|LShift|BitOr|BitAnd|BitXor)$",
@@ -104,7 +104,7 @@ def mutate(module: str, rev: str, timeout: float, max_mutants: int | None = None
     subprocess.run(["git", "worktree", "add", "--detach", str(tree), rev], cwd=ROOT, check=True, capture_output=True)
     try:
         cfg, session = work / "config.toml", work / "session.sqlite"
-        tests = [t for t in MODULES[module] if (tree / t).exists()]  # an older commit may lack a newer test
+        tests = [f"tests/{t}" for t in MODULES[module] if (tree / "tests" / t).exists()]  # an older commit may lack a newer test
         cfg.write_text(_config(module, tests, timeout))
         t0 = time.time()
         for cmd in (["cosmic-ray", "init", str(cfg), str(session)], ["cr-filter-operators", str(session), str(cfg)]):

@@ -7,7 +7,10 @@ import pytest
 from wipmj import catalog, plants, scenario
 from wipmj.runner import run_episode
 
-BASE = 'name = "r"\nduration_s = 1.0\n[initial]\ntheta_rad = -0.1\nalpha_deg = 10.0\nv_m_s = 0.05\n[reference]\ntheta_rate_rad_s = 0.4\n'
+BASE = (
+    'name = "r"\nduration_s = 1.0\n[initial]\ntheta_rad = -0.1\nalpha_deg = 10.0\nv_m_s = 0.05\n'
+    "[reference]\ntheta_rate_rad_s = 0.4\n"
+)
 
 
 def estimates(text, engine):
