@@ -104,7 +104,8 @@ def mutate(module: str, rev: str, timeout: float, max_mutants: int | None = None
     subprocess.run(["git", "worktree", "add", "--detach", str(tree), rev], cwd=ROOT, check=True, capture_output=True)
     try:
         cfg, session = work / "config.toml", work / "session.sqlite"
-        tests = [f"tests/{t}" for t in MODULES[module] if (tree / "tests" / t).exists()]  # an older commit may lack a newer test
+        # An older commit (--rev) may lack a newer test file.
+        tests = [f"tests/{t}" for t in MODULES[module] if (tree / "tests" / t).exists()]
         cfg.write_text(_config(module, tests, timeout))
         t0 = time.time()
         for cmd in (["cosmic-ray", "init", str(cfg), str(session)], ["cr-filter-operators", str(session), str(cfg)]):
