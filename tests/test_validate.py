@@ -2,6 +2,7 @@
 
 import dataclasses
 import json
+import math
 
 import pytest
 
@@ -132,18 +133,46 @@ def test_validate_a_variant_robot_end_to_end(variant_path, tmp_path):
     assert case["plants"]["full"]["final_estimates"]["theta2_m22g"] > 300
 
 
+def fixed_law_wheel_torque_at_start():
+    """The paper's law (26)-(27), (46)-(47) with exact parameters at the paper scenario's start,
+    by hand from the robot's numbers (models/wip.xml): per-wheel torque R tau2/2 + R tau1/D [N m]."""
+    M, m, R, D, L, B, g = 20.0, 2.0, 0.2, 0.6, 0.4, 0.05, 9.81
+    Ja, Jd = m * R**2 / 2, m * (3 * R**2 + 0.05**2) / 12  # uniform 2 kg discs, 5 cm thick
+    Iyy, Izz = M * (0.2**2 + 0.8**2) / 12, M * (0.2**2 + 0.5**2) / 12  # the 0.2 x 0.5 x 0.8 m box
+    m22, ML, m33 = M + 2 * m + 2 * Ja / R**2, M * L, M * L**2 + Iyy
+    a, v0, theta_rate = math.radians(10.0), 0.05, 0.4  # alpha(0), v(0); z1(0) = 0, omega(0) = 0
+    c1, c2, c3, c4 = 3.0, 3.0, 10.0, 20.0  # docs/controller.md
+    varpi0 = m22 * m33 / ML - ML  # the estimate's value, upright
+    z3, z4 = a, c3 * a
+    tau2 = varpi0 * (c4 * z4 + z3) + m22 * g * math.tan(a) + 2 * B / R**2 * v0  # (46)-(47)
+    m11_upright = Izz + (m + Ja / R**2) * D**2 / 2 + 2 * Jd  # docs/model.md
+    z2 = -theta_rate  # omega(0) = 0 against theta_d_dot = 0.4: both regressors Psi1 vanish
+    tau1 = m11_upright * (-c2 * z2 + c1 * theta_rate)  # (26)-(27)
+    return R * tau2 / 2 + R * abs(tau1) / D
+
+
 @pytest.mark.slow
 def test_default_suite_findings(tmp_path):
     """The full default suite (60 episodes, ~1 min on 2 cores): run with `pytest -m slow`."""
     out = tmp_path / "default"
     assert main(["validate", "--jobs", "2", "--out", str(out)]) == 1
     report = json.loads((out / "report.json").read_text())
-    failed = {c["name"] for c in report["cases"] if not c["passed"]}
-    # The two documented findings (README): LQR saturates and falls on mu = 0.05, and the paper's law
-    # with exact parameters (adaptation off) starts at twice the effort of half-estimates and touches the limit.
-    assert failed == {"low-friction/lqr", "paper/backstepping-fixed"}
-    fixed = next(c for c in report["cases"] if c["name"] == "paper/backstepping-fixed")
-    assert [k["name"] for k in fixed["checks"] if not k["passed"]] == [f"{p}: within motor limit" for p in PLANTS]
+    cases = {c["name"]: c for c in report["cases"]}
+    failed = {name: [k["name"] for k in c["checks"] if not k["passed"]] for name, c in cases.items() if not c["passed"]}
+    # Predicted by hand: with exact parameters the paper's law asks 26.7 N m of one wheel at t = 0
+    # (258 N of forward force), above the 20 N m limit on any plant; half-estimates ask half of it.
+    assert fixed_law_wheel_torque_at_start() == pytest.approx(26.7, abs=0.05) > 20.0
+    assert failed["paper/backstepping-fixed"] == [f"{p}: within motor limit" for p in PLANTS]
+    # Predicted: on mu = 0.05 the wheels can push at most mu (M + 2m) g = 11.8 N, far less than any
+    # law asks at t = 0 (over 100 N), so every controller slips and physics leaves the no-slip model.
+    for name, c in cases.items():
+        if name.startswith("low-friction/"):
+            slip = next(k for k in c["checks"] if k["name"] == "physics departs from the no-slip model (wheels slip)")
+            assert slip["passed"], name
+    # Measured, not predicted (README, "Findings"): LQR, tuned on the no-slip model, saturates and
+    # falls on that floor; the backstepping laws keep it up. Every other case passes.
+    assert cases["low-friction/lqr"]["plants"]["mujoco"]["status"] == "fell"
+    assert set(failed) == {"low-friction/lqr", "paper/backstepping-fixed"}
 
 
 def _run_one_dies_once(task):
