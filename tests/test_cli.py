@@ -1,5 +1,6 @@
 """End-to-end tests of the user-facing commands, and their exit codes for bad input."""
 
+import csv
 import json
 import subprocess
 import sys
@@ -155,5 +156,22 @@ def test_ctrl_c_is_exit_130_and_resume_finishes_the_work(tmp_path, command):
     kept = done()
     assert kept >= 1
     r = subprocess.run([sys.executable, "-m", "wipmj", *args, "--resume", "--quiet"], capture_output=True, text=True)
-    assert r.returncode in (0, 1), r.stderr  # the run's own verdict; 2 would be a usage error
     assert done() == (12 if command == "validate" else 40)  # ci: 4 cases x 3 plants
+    # The interrupted and resumed work ends as the same work never interrupted: the same verdict
+    # (exit code) and the same results (the compiled engine's results equal the Python engine's).
+    whole = tmp_path / "whole"
+    again = [a if a != str(out) else str(whole) for a in args]
+    if command == "validate":
+        again[again.index("python")] = "compiled"
+    u = subprocess.run([sys.executable, "-m", "wipmj", *again, "--quiet"], capture_output=True, text=True)
+    assert r.returncode == u.returncode and u.returncode in (0, 1), (r.stderr, u.stderr)
+    if command == "validate":
+        resumed, fresh = (json.loads((d / "report.json").read_text())["cases"] for d in (out, whole))
+        assert [c["checks"] for c in resumed] == [c["checks"] for c in fresh]
+        assert [c["plants"] for c in resumed] == [c["plants"] for c in fresh]
+    else:
+        strip = lambda d: sorted(  # noqa: E731
+            ({k: v for k, v in row.items() if k != "chunk"} for row in csv.DictReader(open(d / "episodes.csv"))),
+            key=lambda row: int(row["index"]),
+        )
+        assert strip(out) == strip(whole)

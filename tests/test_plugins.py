@@ -92,6 +92,8 @@ def test_validate_compares_plugins_with_the_built_ins_side_by_side(tmp_path, cap
     assert names == ["paper/pd_balancer.py:PdBalancer", "paper/sliding_mode.py:SlidingMode", "paper/lqr"]
     for case in report["cases"]:  # each balances the robot on contact physics from 10 degrees
         assert case["plants"]["mujoco"]["status"] == "ok", case["name"]
+    # The CLI's contract: exit 1 exactly when a check of some case failed (docs/validation.md).
+    assert report["passed"] == all(k["passed"] for c in report["cases"] for k in c["checks"])
     assert code == (0 if report["passed"] else 1)
     table = capsys.readouterr().out
     head = next(line for line in table.splitlines() if line.startswith("scenario "))

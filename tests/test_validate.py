@@ -124,6 +124,8 @@ def test_validate_a_variant_robot_end_to_end(variant_path, tmp_path):
     out = tmp_path / "heavy"
     code = main(["validate", "--suite", "paper", "--model", str(variant_path), "--jobs", "2", "--out", str(out)])
     report = json.loads((out / "report.json").read_text())
+    # The CLI's contract: exit 1 exactly when a check of some case failed (docs/validation.md).
+    assert report["passed"] == all(k["passed"] for c in report["cases"] for k in c["checks"])
     assert code == (0 if report["passed"] else 1)
     assert report["model"] == str(variant_path)
     case = report["cases"][0]
@@ -161,7 +163,8 @@ def test_default_suite_findings(tmp_path):
     failed = {name: [k["name"] for k in c["checks"] if not k["passed"]] for name, c in cases.items() if not c["passed"]}
     # Predicted by hand: with exact parameters the paper's law asks 26.7 N m of one wheel at t = 0
     # (258 N of forward force), above the 20 N m limit on any plant; half-estimates ask half of it.
-    assert fixed_law_wheel_torque_at_start() == pytest.approx(26.7, abs=0.05) > 20.0
+    predicted = fixed_law_wheel_torque_at_start()
+    assert predicted == pytest.approx(26.7, abs=0.05) and predicted > 20.0
     assert failed["paper/backstepping-fixed"] == [f"{p}: within motor limit" for p in PLANTS]
     # Predicted: on mu = 0.05 the wheels can push at most mu (M + 2m) g = 11.8 N, far less than any
     # law asks at t = 0 (over 100 N), so every controller slips and physics leaves the no-slip model.
