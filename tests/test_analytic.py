@@ -92,3 +92,30 @@ def test_fast_forward_dynamics_equal_the_matrix_form(variant, tmp_path):
             M = analytic.mass_matrix(p, zeta[2], variant)
             expected = np.linalg.solve(M, analytic.input_map(p, variant) @ tau - analytic.bias(p, zeta, zd, variant))
             assert analytic.accel(p, zeta, zd, tau, variant) == pytest.approx(expected, rel=1e-10, abs=1e-10)
+
+
+@pytest.mark.parametrize("variant", ["full", "paper"])
+def test_a_push_at_the_com_by_hand(variant):
+    # A horizontal force F along the heading at the CoM, at height L over the axle, tilted by a:
+    # generalized force F [0, 1, L cos a] on (theta, s, alpha) (docs/model.md). From rest (no
+    # velocity, no torque) at a = 0 the gravity term vanishes, so [v', a''] = M^-1 F [1, L] with
+    # M = [[m22, ML], [ML, m33]] from the robot's numbers (the 20 kg, 0.2 x 0.5 x 0.8 m box at L = 0.4 m).
+    M, m, R, L = 20.0, 2.0, 0.2, 0.4
+    m22, ML, m33 = M + 2 * m + 2 * (m * R**2 / 2) / R**2, M * L, M * L**2 + M * (0.2**2 + 0.8**2) / 12
+    p = model.extract_params(model.load_model())
+    prm = analytic.coefficients(p)
+    F = 30.0
+    still = analytic.accel_terms(variant == "full", prm, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    pushed = analytic.accel_terms(variant == "full", prm, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, F, 0.0)
+    np.testing.assert_allclose(np.subtract(pushed, still), [0.0, *np.linalg.solve([[m22, ML], [ML, m33]], [F, F * L])])
+    assert pushed[1] > 0  # it speeds the robot forward ...
+    # ... and at a tilt a, the force's moment about the axle is F L cos a, with the tilt's own terms
+    # (gravity, the tilt-dependent coupling M L cos a) unchanged by it: the difference is linear in F.
+    a = 0.3
+    lean = [analytic.accel_terms(variant == "full", prm, a, 0.0, 0.0, 0.0, 0.0, 0.0, f, 0.0) for f in (0.0, F)]
+    mass = [[m22, ML * np.cos(a)], [ML * np.cos(a), m33]]
+    np.testing.assert_allclose(np.subtract(lean[1], lean[0])[1:], np.linalg.solve(mass, [F, F * L * np.cos(a)]))
+    # A lateral force (to the robot's left) at the CoM turns it by the yaw torque F L sin a only.
+    side = analytic.accel_terms(variant == "full", prm, a, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, F)
+    np.testing.assert_allclose(np.subtract(side, lean[0]), [F * L * np.sin(a) / p.m11(a), 0.0, 0.0], atol=1e-12)
+    assert side[0] > 0  # to the left (counter-clockwise from above) for a forward tilt

@@ -57,12 +57,13 @@ def test_each_builtin_scenario_ends_as_docs_faults_md_says(name):
     assert ep.t_end_s == pytest.approx(scenario.load(name).duration_s) or name == "motor-dead"
 
 
-def test_a_forward_push_first_speeds_the_robot_forward():
+@pytest.mark.parametrize("plant", plants.PLANTS)
+def test_a_forward_push_first_speeds_the_robot_forward(plant):
     # Physics, not the code's own output: a forward force on the body raises its forward speed while it acts.
     push = scenario.load("push")
     k0, k1 = int(round(push.push["t_s"] / 1e-3)), int(round((push.push["t_s"] + push.push["duration_s"]) / 1e-3))
-    pushed = run("mujoco", sc="push", duration=push.push["t_s"] + 0.5)
-    calm = run("mujoco", sc="paper", duration=push.push["t_s"] + 0.5)
+    pushed = run(plant, sc="push", duration=push.push["t_s"] + 0.5)
+    calm = run(plant, sc="paper", duration=push.push["t_s"] + 0.5)
     assert push.push["force_n"] > 0
     gained = (pushed.truth[k1, 4] - pushed.truth[k0, 4]) - (calm.truth[k1, 4] - calm.truth[k0, 4])
     # At least half of the impulse over the forward mass m22 = M + 2m + 2Ja/R^2 = 26 kg (the rest goes into the tilt).
