@@ -327,3 +327,37 @@ def test_speed_filter_by_hand():
     assert laws.speed_filter(0.5, 2.0, 0.05, 1.0, 0.8, 0.0, 0.0, 0.0)[2] == pytest.approx(8 * 0.05)  # clipped
     assert laws.speed_filter(0.5, 2.0, 0.05, -1.0, 0.8, 0.0, 0.0, 0.0)[2] == pytest.approx(-8 * 0.05)
     assert laws.speed_filter(0.5, 2.0, 0.5, 0.0, 0.4, 0.0, 0.0, 0.0)[2] == pytest.approx(8 * -0.2)
+
+
+def test_safeguards_and_configuration_by_hand():
+    # docs/controller.md, "Safeguards": bounds keep m11_hat, varpi_hat >= 10 % of their true values;
+    # leakage sigma adds -sigma (x - x0); estimates start at initial_fraction of the true values.
+    truth = paper_truth(0.0)
+    plain = AdaptiveBackstepping(P, BacksteppingConfig())
+    np.testing.assert_allclose(plain.initial_state(), 0.5 * truth)
+    np.testing.assert_allclose(plain.gains, [1.0, 1.0, 1.0, 2.0, 2.0, 2.0, 2.0, 2.0])  # gamma_heading, gamma_tilt
+    np.testing.assert_allclose(plain.true_parameters(0.3)[[2, 7]], [P.m11(0.3), varpi(0.3)])
+    low = truth * 0.01
+    np.testing.assert_array_equal(plain.project(low.copy()), low)  # no bounds in the paper's form
+    bounded = AdaptiveBackstepping(P, BacksteppingConfig(bounds=True))
+    expected = low.copy()
+    expected[[2, 7]] = 0.1 * truth[[2, 7]]
+    np.testing.assert_allclose(bounded.project(low.copy()), expected)
+    high = truth * 3.0
+    np.testing.assert_array_equal(bounded.project(high.copy()), high)
+    full = AdaptiveBackstepping(P, BacksteppingConfig(law="full"))
+    x = full.initial_state()
+    x[-1] = -0.2
+    assert full.project(x)[-1] == 0.0 and full.inertia_indices() == [0, 4, 12]
+    # The full law's gains are normalised: Gamma_i = gamma x0_i^2.
+    heading = np.arange(13) < 4
+    np.testing.assert_allclose(full.gains, np.where(heading, 1.0, 2.0) * full.initial_state() ** 2)
+    assert np.all(AdaptiveBackstepping(P, BacksteppingConfig(adapt=False)).gains == 0.0)
+    leaky = AdaptiveBackstepping(P, BacksteppingConfig(leakage=0.05))
+    zeta, zd, ref = np.array([0.1, 0.0, 0.05]), np.array([0.2, 0.1, -0.3]), Reference((0.0, 0.4, 0.0, 0.0), (0.0,) * 4)
+    x = plain.initial_state() * 1.3
+    diff = leaky.output(0.0, zeta, zd, ref, x).x_dot - plain.output(0.0, zeta, zd, ref, x).x_dot
+    np.testing.assert_allclose(diff, -0.05 * (x - plain.initial_state()), rtol=1e-12)
+    fixed = AdaptiveBackstepping(P, BacksteppingConfig(adapt=False, leakage=0.05, initial_fraction=1.0))
+    assert np.all(fixed.output(0.0, zeta, zd, ref, x).x_dot == 0.0)  # adaptation off: nothing moves
+    np.testing.assert_allclose(fixed.initial_state(), truth)
