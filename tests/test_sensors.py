@@ -98,7 +98,7 @@ def test_a_rate_drop_lengthens_the_control_period():
     # 100 Hz control on a 1 ms step is every 10 steps; a drop to 20 Hz makes it every 50 steps;
     # a "drop" to 400 Hz cannot speed the controller up.
     f = Faults({"rate_drop": {"t_s": 3.0, "control_rate_hz": 20.0}}, 1e-3)
-    assert f.decimation(2.99, 10) == 10 and f.decimation(3.0, 10) == 50
+    assert f.decimation(2.99, 10) == 10 and f.decimation(3.0, 10) == f.decimation(7.5, 10) == 50
     assert control_decimation(400.0, 1e-3, 10) == 10 and control_decimation(30.0, 1e-3, 10) == 33
 
 
