@@ -100,8 +100,10 @@ def paper_law_cases(n, seed):
         yield zeta, zd, random_reference(rng), paper_truth(zeta[2]) * rng.uniform(0.3, 1.7, 8)
 
 
-def test_paper_law_gives_the_papers_lyapunov_identities_33_and_53_on_the_paper_model():
-    ctrl = AdaptiveBackstepping(P, BacksteppingConfig(law="paper"))
+@pytest.mark.parametrize("normalised", [False, True])  # True: a different adaptation gain per estimate
+def test_paper_law_gives_the_papers_lyapunov_identities_33_and_53_on_the_paper_model(normalised):
+    ctrl = AdaptiveBackstepping(P, BacksteppingConfig(law="paper", normalised_gains=normalised))
+    assert len(set(ctrl.gains)) == (8 if normalised else 2)
     for zeta, zd, ref, x in paper_law_cases(250, seed=3):
         rate, target, value, reported = paper_lyapunov_rate(ctrl, zeta, zd, ref, x)
         assert rate == pytest.approx(target, rel=1e-9, abs=1e-9)
@@ -187,6 +189,9 @@ def lyapunov_rate(ctrl, plant_variant, zeta, zd, ref, x):
     error = x - ctrl.true_state
     parameters = float(np.sum(error * out.x_dot / ctrl.gains))
     target = -(cfg.c1 * z1**2 + cfg.c2 * z2**2 + cfg.c3 * z3**2 + cfg.c4 * z4**2)
+    # Our V (docs/controller.md): 1/2 z1^2 + 1/2 m11 z2^2 + 1/2 z3^2 + 1/2 varpi z4^2 + 1/2 sum x~^2 / Gamma.
+    value = 0.5 * (z1**2 + P.m11(a) * z2**2 + z3**2 + varpi(a) * z4**2) + 0.5 * float(np.sum(error**2 / ctrl.gains))
+    assert out.lyapunov == pytest.approx(value, rel=1e-12), "the reported Lyapunov value"
     return tracking + parameters, target, 0.5 * m11_dot * z2**2 + 0.5 * varpi_dot * z4**2
 
 
@@ -199,9 +204,10 @@ def test_full_regressor_gives_exact_lyapunov_decrease_on_the_full_model():
         assert rate == pytest.approx(target, rel=1e-7, abs=1e-7)
 
 
-def test_weighted_law_on_paper_model_decreases_up_to_the_terms_it_neglects():
+@pytest.mark.parametrize("normalised", [False, True])
+def test_weighted_law_on_paper_model_decreases_up_to_the_terms_it_neglects(normalised):
     # Ours treats m11 and varpi in V as constants: V_dot is -sum c z^2 plus 1/2 m11_dot z2^2 + 1/2 varpi_dot z4^2.
-    ctrl = AdaptiveBackstepping(P, BacksteppingConfig(law="weighted"))
+    ctrl = AdaptiveBackstepping(P, BacksteppingConfig(law="weighted", normalised_gains=normalised))
     ref = RampHeading(rate_rad_s=0.4)
     for zeta, zd, _, rng in random_states(200, seed=2):
         x = ctrl.true_state.copy()

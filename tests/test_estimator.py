@@ -49,3 +49,9 @@ def test_heading_starts_in_the_reference_frame_and_unwraps():
     est = Estimator(R)
     down = [est.update(sensors(th, 0.0, 0.0, 0.0))[0][0] for th in np.linspace(0.0, -7.0, 71)]
     np.testing.assert_allclose(down, np.linspace(0.0, -7.0, 71), atol=1e-9)
+
+
+def test_without_a_reference_heading_the_start_is_taken_as_read():
+    # theta0 = 0 by default: an AHRS reading 2.5 rad is heading 2.5 (the nearest turn to 0), and -2.5 is -2.5.
+    for th in (2.5, -2.5, 3.1):
+        assert Estimator(R).update(sensors(th, 0.0, 0.0, 0.0))[0][0] == pytest.approx(th)
