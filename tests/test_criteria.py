@@ -161,3 +161,13 @@ def test_a_case_passes_only_when_every_check_on_every_plant_passes(failing):
         }
     else:
         assert not case["passed"] and set(failed) == {"paper: converged by 5 s"}
+        # The table marks only the plant whose check failed, and report.md lists that check with its reason.
+        rows = {line.split()[1]: line.split()[-1] for line in validate.table(report).splitlines()[2:5]}
+        assert rows == {"mujoco": "pass", "full": "pass", "paper": "FAIL"}
+        md = validate.markdown(report)
+        assert "- **paper/backstepping** — paper: converged by 5 s: never" in md
+        assert md.count("\n- **") == 1 and "None." not in md
+        assert validate.by_controller(report) == ""  # one controller: no side-by-side table
+    if failing is None:
+        assert "## Failed checks\n\nNone." in validate.markdown(report)
+        assert validate.table(report).splitlines()[-1].startswith("1/1 cases passed")

@@ -8,6 +8,7 @@ import pytest
 
 from wipmj import catalog, plants, validate
 from wipmj.cli import main
+from wipmj.mcaplog import read_log
 from wipmj.plants import PLANTS
 
 QUICK = ["--suite", "paper", "--jobs", "2", "--log-rate", "50"]  # full 20 s: the RMS criteria are defined over it
@@ -41,7 +42,14 @@ def test_quick_suite_passes_and_writes_the_report(quick_report):
     assert all({"name", "passed", "detail", "row"} == set(c) for c in case["checks"])
     assert (out / "report.md").read_text().startswith("# wipmj validate")
     assert (out / "gaps.png").stat().st_size > 5000 and (out / case["figure"]).exists()
-    assert len(list((out / "logs").glob("*.mcap"))) == 3 * len(validate.SUITES["paper"]["paper"])  # per plant
+    logs = sorted((out / "logs").glob("*.mcap"))
+    assert len(logs) == 3 * len(validate.SUITES["paper"]["paper"])  # per plant
+    for log in logs:  # each closed with its episode's summary, as the report has it
+        plant = log.stem.split("__")[-1]
+        controller = log.stem.split("__")[1]
+        case = next(c for c in report["cases"] if c["controller"] == controller)
+        summary = read_log(log).summary
+        assert summary["status"] == "ok" and summary["t_converge_s"] == case["plants"][plant]["t_converge_s"]
 
 
 def test_existing_report_is_not_overwritten(quick_report, capsys):
@@ -199,7 +207,8 @@ def test_validate_survives_a_lost_worker(tmp_path, monkeypatch, capsys):
     report = validate.run_suite(
         "paper", tmp_path / "v", None, jobs=2, cases=["paper/backstepping"], duration_s=2.0, progress=None
     )
-    assert (tmp_path / "died").exists() and "a worker process died" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert (tmp_path / "died").exists() and "a worker process died" in err and "(retry 1/3)" in err
     case = report["cases"][0]
     assert case["error"] is None and set(case["plants"]) == {"mujoco", "full", "paper"}
     assert case["plants"]["paper"]["status"] == "ok"
