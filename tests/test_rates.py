@@ -30,3 +30,24 @@ def test_adaptation_over_a_second_does_not_depend_on_the_control_rate(engine):
         # period would move them 5 or 10 times less; within 10 % is first-order agreement.
         np.testing.assert_allclose(slow, fast, rtol=0.1, atol=1e-6)
         assert ep_slow.status == ep.status == "ok"
+
+
+@pytest.mark.parametrize("engine", ["python", "compiled"])
+def test_adaptation_stops_while_a_wheel_saturates_when_asked_to(engine):
+    # The paper's law with exact parameters asks 26.7 N m at t = 0 (test_validate), over the 20 N m
+    # limit: with freeze_on_saturation the estimates hold still on every saturated step, and move on
+    # the others; without it they move throughout.
+    sc = scenario.parse(BASE.replace("1.0", "0.5", 1) + "[controller]\ninitial_fraction = 1.0\n", "r.toml")
+    moved = {}
+    for freeze in (True, False):
+        plant = plants.make_plant("paper")
+        text = sc.source_text + f"freeze_on_saturation = {'true' if freeze else 'false'}\n"
+        s = scenario.parse(text, "r.toml")
+        ep = run_episode(plant, catalog.make_controller("backstepping", plant.params, s.controller), s, engine=engine)
+        # Row k holds the estimates after step k's update, made with step k's saturation flags.
+        step = np.abs(np.diff(ep.estimates, axis=0)).max(axis=1)  # the update of step k + 1
+        saturated = ep.saturated[1:].any(axis=1)
+        assert saturated[:10].all() and not saturated.all()  # it starts saturated, then leaves the limit
+        moved[freeze] = (step[saturated].max(), step[~saturated].max())
+    assert moved[True][0] == 0.0 and moved[True][1] > 0.0
+    assert moved[False][0] > 0.0
