@@ -171,3 +171,25 @@ def test_a_case_passes_only_when_every_check_on_every_plant_passes(failing):
     if failing is None:
         assert "## Failed checks\n\nNone." in validate.markdown(report)
         assert validate.table(report).splitlines()[-1].startswith("1/1 cases passed")
+
+
+def test_controllers_side_by_side():
+    # Two controllers on the paper scenario: one column each, per plant the result, t_conv, peak torque.
+    results, cases = {}, [("paper", "backstepping"), ("paper", "examples/pd_balancer.py:PdBalancer")]
+    for _, controller in cases:
+        for plant in ("mujoco", "full", "paper"):
+            truth = tilted({1.0 if controller == "backstepping" else 6.0: 3.0})  # the second converges too late
+            truth[:, 2] += math.radians(0.05) if plant == "paper" else 0.0  # the paper model misses more
+            tau = np.full((2000, 2), 4.0 if controller == "backstepping" else 7.5)
+            ep = episode(n=2000, truth=truth, tau_wheels=tau)
+            results[("paper", controller, plant)] = {
+                "task": {"mcap": "x.mcap"},
+                "episode": ep,
+                "summary": metrics.summarize(ep),
+                "error": None,
+            }
+    report = validate.build_report("paper", cases, results, None, 1.0)
+    lines = validate.by_controller(report).splitlines()
+    assert lines[1].split() == ["scenario", "plant", "backstepping", "pd_balancer.py:PdBalancer"]
+    rows = {line.split()[1]: line.split()[2:] for line in lines[3:]}
+    assert rows == {p: ["pass", "1.00", "4.0", "FAIL", "6.00", "7.5"] for p in ("mujoco", "full", "paper")}
