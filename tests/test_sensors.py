@@ -128,3 +128,9 @@ def test_a_kick_is_applied_at_its_step_and_removed_after_its_duration():
         if plant.calls:
             on[k] = plant.calls.pop()
     assert on == {10: (5.0, False), 11: (0.0, False)}
+
+
+def test_a_pitch_bias_of_exactly_one_radian_is_applied_too():
+    f = Faults({"imu_bias_step": {"t_s": 0.0, "pitch_deg": math.degrees(1.0), "gyro_rad_s": 0.0}}, 1e-3)
+    out = f.sensors(0.0, reading(theta=0.0, alpha=0.0))
+    np.testing.assert_allclose(out[3:7], rolling.quat_yaw_pitch_roll(0.0, 1.0), atol=1e-15)
