@@ -163,6 +163,27 @@ def _killed_by_full_run(tree: Path, survivor: dict, work: Path) -> bool:
         subprocess.run(["git", "checkout", "--", "."], cwd=tree, capture_output=True)
 
 
+def recheck(results_path: Path, rev: str) -> list[dict]:
+    """Apply each survivor of an earlier run (its JSON) to a worktree of rev and run the whole
+    default test run on it: which of them the tests added since then kill."""
+    work = Path(tempfile.mkdtemp(prefix="wipmj-recheck-"))
+    tree = work / "tree"
+    subprocess.run(["git", "worktree", "add", "--detach", str(tree), rev], cwd=ROOT, check=True, capture_output=True)
+    out = []
+    try:
+        for r in json.loads(results_path.read_text()):
+            for diff in r.get("survivors", []):
+                applies = subprocess.run(["git", "apply", "--check", "-"], cwd=tree, input=diff, text=True,
+                                         capture_output=True).returncode == 0  # fmt: skip
+                killed = applies and _killed_by_full_run(tree, {"diff": diff}, work)
+                out.append({"module": r["module"], "diff": diff, "applies": applies, "killed_now": killed})
+                print(f"{r['module']:24s} {'killed' if killed else 'survives' if applies else 'no longer applies'}")
+    finally:
+        subprocess.run(["git", "worktree", "remove", "--force", str(tree)], cwd=ROOT, capture_output=True)
+        shutil.rmtree(work, ignore_errors=True)
+    return out
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--module", action="append", choices=sorted(MODULES), help="module to mutate (repeatable)")
@@ -177,11 +198,18 @@ def main() -> None:
         action="store_true",
         help="count the covering tests' survivors as survivors without the whole default run (a lower bound)",
     )
+    parser.add_argument(
+        "--recheck", metavar="JSON", help="run each survivor of an earlier run's JSON against rev's tests, and stop"
+    )
     parser.add_argument("--out", default="mutation.json")
     args = parser.parse_args()
     modules = args.module or sorted(MODULES)
     git = ["git", "rev-parse", args.rev]
     rev = subprocess.run(git, cwd=ROOT, check=True, capture_output=True, text=True).stdout.strip()
+    if args.recheck:
+        Path(args.out).write_text(json.dumps(recheck(Path(args.recheck), rev), indent=2) + "\n")
+        print(f"wrote {args.out}")
+        return
     results = []
     with concurrent.futures.ThreadPoolExecutor(args.jobs) as pool:
         for r in pool.map(lambda m: mutate(m, rev, args.timeout, args.max_mutants, not args.no_confirm), modules):
