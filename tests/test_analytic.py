@@ -119,3 +119,49 @@ def test_a_push_at_the_com_by_hand(variant):
     side = analytic.accel_terms(variant == "full", prm, a, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, F)
     np.testing.assert_allclose(np.subtract(side, lean[0]), [F * L * np.sin(a) / p.m11(a), 0.0, 0.0], atol=1e-12)
     assert side[0] > 0  # to the left (counter-clockwise from above) for a forward tilt
+
+
+@pytest.mark.parametrize("variant", ["full", "paper"])
+def test_rk4_step_integrates_the_model_as_an_ode_solver_does(variant):
+    # The analytic plants' integrator against scipy's adaptive Runge-Kutta at tight tolerance on the
+    # same right-hand side: 50 steps of 1 ms with torques and pushes held; RK4's error is O(h^4).
+    from scipy.integrate import solve_ivp
+
+    p = model.extract_params(model.load_model())
+    prm = analytic.coefficients(p)
+    rng = np.random.default_rng(7)
+    for _ in range(5):
+        x0 = np.array([rng.uniform(-3, 3), rng.uniform(-1, 1), rng.uniform(-0.5, 0.5), *rng.uniform(-1, 1, 3)])
+        tau_l, tau_r, f_fwd, f_lat = rng.uniform(-15, 15, 4)
+
+        def rhs(_, x):
+            acc = analytic.accel_terms(variant == "full", prm, x[2], x[3], x[4], x[5], tau_l, tau_r, f_fwd, f_lat)
+            return [x[3], x[4], x[5], *acc]
+
+        x = x0.copy()
+        for _ in range(50):
+            x = analytic.rk4_step(variant == "full", prm, x, tau_l, tau_r, f_fwd, f_lat, 1e-3)
+        ref = solve_ivp(rhs, (0.0, 0.05), x0, method="DOP853", rtol=1e-12, atol=1e-12).y[:, -1]
+        np.testing.assert_allclose(x, ref, rtol=0, atol=1e-9)
+        assert np.abs(x - x0).max() > 1e-3  # the state did move
+
+
+def test_rolling_sensors_are_the_kinematics_of_rolling_without_slip():
+    # Left wheel (at +D/2, to the left): its contact travels s - theta D/2, so it turns (s - theta D/2)/R
+    # in the world, minus alpha relative to the body it is mounted on; the gyro reads the body-frame
+    # rate Ry(alpha)^T (0, 0, omega) + (0, alpha_dot, 0); the orientation is Rz(theta) Ry(alpha).
+    from wipmj import rolling
+
+    p = model.extract_params(model.load_model())
+    R, D = p.R, p.D
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        theta, s, a, omega, v, ad = rng.uniform(-3, 3), rng.uniform(-5, 5), *rng.uniform(-0.6, 0.6, 4)
+        y = np.full(14, np.nan)
+        analytic.rolling_sensors(R, D, np.array([theta, s, a, omega, v, ad]), y)
+        np.testing.assert_allclose(y[0:3], [-np.sin(a) * omega, ad, np.cos(a) * omega], atol=1e-14)
+        np.testing.assert_allclose(y[3:7], rolling.quat_yaw_pitch_roll(theta, a), atol=1e-14)
+        left, right = (s - theta * D / 2) / R - a, (s + theta * D / 2) / R - a
+        np.testing.assert_allclose(y[7:9], [left, right], atol=1e-13)
+        np.testing.assert_allclose(y[9:11], [(v - omega * D / 2) / R - ad, (v + omega * D / 2) / R - ad], atol=1e-13)
+        assert list(y[11:]) == [0.0, 0.0, 0.0]
