@@ -134,7 +134,7 @@ def test_rk4_step_integrates_the_model_as_an_ode_solver_does(variant):
         x0 = np.array([rng.uniform(-3, 3), rng.uniform(-1, 1), rng.uniform(-0.5, 0.5), *rng.uniform(-1, 1, 3)])
         tau_l, tau_r, f_fwd, f_lat = rng.uniform(-15, 15, 4)
 
-        def rhs(_, x):
+        def rhs(_, x, tau_l=tau_l, tau_r=tau_r, f_fwd=f_fwd, f_lat=f_lat):
             acc = analytic.accel_terms(variant == "full", prm, x[2], x[3], x[4], x[5], tau_l, tau_r, f_fwd, f_lat)
             return [x[3], x[4], x[5], *acc]
 
