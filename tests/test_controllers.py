@@ -341,8 +341,16 @@ def test_safeguards_and_configuration_by_hand():
     truth = paper_truth(0.0)
     plain = AdaptiveBackstepping(P, BacksteppingConfig())
     np.testing.assert_allclose(plain.initial_state(), 0.5 * truth)
-    np.testing.assert_allclose(plain.gains, [1.0, 1.0, 1.0, 2.0, 2.0, 2.0, 2.0, 2.0])  # gamma_heading, gamma_tilt
+    # The gains docs/controller.md gives: "c1 = c2 = 3, c3 = 10, c4 = 20 [1/s], Γ = γ = 1, Λ = λ = 2".
+    doc = (Path(__file__).parents[1] / "docs" / "controller.md").read_text()
+    c12, c3, c4 = map(float, re.search(r"c1 = c2 = ([\d.]+), c3 = ([\d.]+), c4 = ([\d.]+) \[1/s\]", doc).groups())
+    heading, tilt = map(float, re.search(r"Γ = γ = ([\d.]+), Λ = λ = ([\d.]+)", doc).groups())
+    cfg = plain.config
+    assert (cfg.c1, cfg.c2, cfg.c3, cfg.c4) == (c12, c12, c3, c4)
+    np.testing.assert_allclose(plain.gains, [heading] * 3 + [tilt] * 5)
     np.testing.assert_allclose(plain.true_parameters(0.3)[[2, 7]], [P.m11(0.3), varpi(0.3)])
+    both = plain.true_parameters(np.array([0.0, 0.3]))  # one column per tilt
+    np.testing.assert_allclose(both, np.column_stack([truth, plain.true_parameters(0.3)]))
     low = truth * 0.01
     np.testing.assert_array_equal(plain.project(low.copy()), low)  # no bounds in the paper's form
     bounded = AdaptiveBackstepping(P, BacksteppingConfig(bounds=True))
