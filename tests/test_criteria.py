@@ -59,8 +59,22 @@ def test_settled_is_the_last_two_seconds_only():
     assert validate.settled_at_end(episode(n=2000, truth=truth))
     truth[1810, 2], truth[1990, 0] = 0.0, 0.011  # heading 0.011 rad off (tolerance 0.01 rad)
     assert not validate.settled_at_end(episode(n=2000, truth=truth))
+    truth[1990, 0], truth[1800, 2] = 0.0, math.radians(1.0)  # off at 18.0 s: the window's first sample
+    assert not validate.settled_at_end(episode(n=2000, truth=truth))
     assert not validate.settled_at_end(episode(n=2000, status="fell"))  # a fallen robot never settles
-    assert not verdicts(episode(n=2000, status="fell"))["mujoco: balances"]
+    fell = episode(n=1234, status="fell")
+    (balances,) = [
+        c for c in validate.closed_loop_checks(ALL, "full", fell, metrics.summarize(fell)) if "balances" in c.name
+    ]
+    assert (balances.name, balances.passed, balances.detail, balances.row) == (
+        "full: balances",
+        False,
+        "fell at 12.34 s",
+        "full",
+    )
+    ok = episode(n=2000)
+    details = {c.name: c.detail for c in validate.closed_loop_checks(ALL, "mujoco", ok, metrics.summarize(ok))}
+    assert details["mujoco: balances"] == "ok" and details["mujoco: within motor limit"] == "saturated 0.0 % of steps"
 
 
 def test_rms_tilt_bound_over_the_last_5_s():

@@ -1,6 +1,7 @@
 """wipmj validate: exit codes, report schema, a wrong model is caught, a crashing case is contained."""
 
 import dataclasses
+import hashlib
 import json
 import math
 
@@ -9,6 +10,7 @@ import pytest
 from wipmj import catalog, plants, validate
 from wipmj.cli import main
 from wipmj.mcaplog import read_log
+from wipmj.model import DEFAULT_MODEL
 from wipmj.plants import PLANTS
 
 QUICK = ["--suite", "paper", "--jobs", "2", "--log-rate", "50"]  # full 20 s: the RMS criteria are defined over it
@@ -41,6 +43,9 @@ def test_quick_suite_passes_and_writes_the_report(quick_report):
     } <= set(case["gaps"]["full"])
     assert all({"name", "passed", "detail", "row"} == set(c) for c in case["checks"])
     assert (out / "report.md").read_text().startswith("# wipmj validate")
+    rerun = case["rerun"]  # what reproduces the case: the scenario file's and the model's hashes, the seed
+    assert rerun["scenario_sha256"] == hashlib.sha256((validate.BUILTIN_DIR / "paper.toml").read_bytes()).hexdigest()
+    assert report["model_sha256"] == hashlib.sha256(DEFAULT_MODEL.read_bytes()).hexdigest() == rerun["model_sha256"]
     assert (out / "gaps.png").stat().st_size > 5000 and (out / case["figure"]).exists()
     logs = sorted((out / "logs").glob("*.mcap"))
     assert len(logs) == 3 * len(validate.SUITES["paper"]["paper"])  # per plant
