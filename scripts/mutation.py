@@ -48,6 +48,8 @@ MODULES = {
     "controllers/backstepping.py": ["test_controllers.py", "test_rates.py", "test_closed_loop.py", "test_batch.py"],
     "controllers/lqr.py": ["test_controllers.py", "test_closed_loop.py", "test_gym.py"],
 }
+# Functions that only draw (their output is a figure people look at, not a number a check reads).
+PRESENTATION = {"wipmj/sweep.py": ("robustness_map",)}
 EXCLUDED_OPERATORS = [
     r"core/ReplaceBinaryOperator_.*_(FloorDiv|Mod|Pow|RShift|LShift|BitOr|BitAnd|BitXor)$",
     r"core/ReplaceBinaryOperator_(FloorDiv|Mod|Pow|RShift|LShift|BitOr|BitAnd|BitXor)_.*",
@@ -74,6 +76,23 @@ def _run(cmd: list[str], cwd: Path, timeout: float | None = None) -> subprocess.
     # compiled sources: one per mutant of them) next to the worktree, removed with it.
     env = {**os.environ, "PYTHONPATH": str(cwd), "XDG_CACHE_HOME": str(cwd.parent / "cache")}
     return subprocess.run(cmd, cwd=cwd, capture_output=True, text=True, timeout=timeout, env=env)
+
+
+def _skip_presentation(session: Path, module: str) -> None:
+    """Mark the mutants inside PRESENTATION's functions skipped (before any sampling)."""
+    import sqlite3
+
+    names = PRESENTATION.get(module, ())
+    with sqlite3.connect(session) as db:
+        for (job_id,) in db.execute(
+            f"SELECT job_id FROM mutation_specs WHERE definition_name IN ({','.join('?' * len(names))}) "
+            "AND job_id NOT IN (SELECT job_id FROM work_results)",
+            names,
+        ).fetchall():
+            db.execute(
+                "INSERT INTO work_results (job_id, worker_outcome, output, test_outcome, diff) VALUES (?, ?, ?, ?, ?)",
+                (job_id, "SKIPPED", "presentation", None, ""),
+            )
 
 
 def _sample(session: Path, cfg: Path, tree: Path, max_mutants: int | None, seed: int = 0) -> None:
@@ -112,6 +131,7 @@ def mutate(module: str, rev: str, timeout: float, max_mutants: int | None = None
             r = _run([str(Path(PY).parent / cmd[0]), *cmd[1:]], tree)
             if r.returncode != 0:
                 return {"module": module, "error": r.stderr.strip()[-500:]}
+        _skip_presentation(session, module)
         _sample(session, cfg, tree, max_mutants)
         r = _run([str(Path(PY).parent / "cosmic-ray"), "exec", str(cfg), str(session)], tree)
         if r.returncode != 0:

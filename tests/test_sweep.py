@@ -96,6 +96,7 @@ def test_sweep_end_to_end(tmp_path, capsys):
     assert "success (converged by 5 s)" in capsys.readouterr().out
     table = rows(out / "episodes.csv")
     assert [int(r["index"]) for r in table] == list(range(12))
+    assert sorted({int(r["chunk"]) for r in table}) == [0, 1, 2]  # 12 episodes in chunks of 4, numbered from 0
     summary = json.loads((out / "summary.json").read_text())
     assert summary["n_episodes"] == 12
     ok = sum(r["converged"] == "True" for r in table)
@@ -132,6 +133,8 @@ def test_resume_redoes_nothing_finished(tmp_path):
     assert main([*base, "--out", str(part), "--resume"]) == 0
     assert json.loads((part / "summary.json").read_text())["resumed_from"] == 4
     assert strip(rows(part / "episodes.csv")) == strip(rows(tmp_path / "full" / "episodes.csv"))
+    kept, added = rows(part / "episodes.csv")[:4], rows(part / "episodes.csv")[4:]
+    assert {r["chunk"] for r in kept} == {"0", "1"} and {r["chunk"] for r in added} == {"2", "3"}  # numbered on
     assert main([*base[:3], "9", *base[4:], "--out", str(part), "--resume"]) == 2  # another design
 
 
@@ -245,6 +248,8 @@ def test_a_full_disk_mid_row_is_one_line_and_resume_completes_the_csv(tmp_path, 
     monkeypatch.undo()
     assert main([*base, "--out", str(part), "--resume"]) == 0
     assert strip(rows(part / "episodes.csv")) == strip(rows(tmp_path / "full" / "episodes.csv"))
+    kept, added = rows(part / "episodes.csv")[:4], rows(part / "episodes.csv")[4:]
+    assert {r["chunk"] for r in kept} == {"0", "1"} and {r["chunk"] for r in added} == {"2", "3"}  # numbered on
 
 
 def test_designs_by_hand():
