@@ -120,3 +120,42 @@ def test_a_plant_reused_for_another_episode_starts_from_its_own_parameters():
     for _ in range(2):
         run_episode(plant, catalog.make_controller("backstepping", plant.params), sc)
         assert plant.params.M == pytest.approx(1.5 * m0)  # not 2.25: reset undid the first payload
+
+
+def test_the_obstacle_is_where_the_scenario_puts_it():
+    # A 3 cm step, 0.4 m long, 1.5 m ahead along a heading of 0.7 rad, 2 m wide: rays cast straight
+    # down (MuJoCo's own ray tracer) land on its top inside it and on the floor outside it.
+    import mujoco
+
+    m = plants.with_obstacle(None, {"distance_m": 1.5, "height_m": 0.03, "length_m": 0.4}, 0.7)
+    d = mujoco.MjData(m)
+    mujoco.mj_forward(m, d)
+    ahead, left = np.array([np.cos(0.7), np.sin(0.7)]), np.array([-np.sin(0.7), np.cos(0.7)])
+    geom = np.zeros(1, dtype=np.int32)
+
+    def height_at(along, across):
+        x, y = along * ahead + across * left
+        dist = mujoco.mj_ray(m, d, np.array([x, y, 1.0]), np.array([0.0, 0.0, -1.0]), None, 1, -1, geom)
+        return 1.0 - dist, mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, int(geom[0]))
+
+    for along, across in [(1.5, 0.0), (1.31, 0.0), (1.69, 0.0), (1.5, 0.95), (1.5, -0.95)]:
+        z, name = height_at(along, across)
+        assert name == "obstacle" and z == pytest.approx(0.03, abs=1e-9), (along, across)
+    for along, across in [(1.29, 0.0), (1.71, 0.0), (1.5, 1.05), (0.8, 0.0)]:
+        z, name = height_at(along, across)
+        assert name == "ground" and z == pytest.approx(0.0, abs=1e-9), (along, across)
+
+
+def test_the_analytic_plant_in_mujoco_coordinates():
+    # For the 3D views: the axle at height R moving along the heading, the wheel angles as the encoders.
+    plant = plants.make_plant("paper")
+    plant.reset(np.array([0.5, 0.0, 0.0]), np.array([0.0, 0.3, 0.0]))
+    for _ in range(10):  # 10 ms with no torque: speed and heading stay put to ~1e-4
+        plant.step(0.0, 0.0)
+    q, qd = plant.generalized()
+    np.testing.assert_allclose(q[:3], [0.003 * np.cos(0.5), 0.003 * np.sin(0.5), plant.params.R], atol=1e-5)
+    np.testing.assert_allclose(qd[:3], [0.3 * np.cos(0.5), 0.3 * np.sin(0.5), 0.0], atol=1e-3)
+    y = plant.sensor_vector()
+    np.testing.assert_array_equal(q[3:], [*y[3:7], *y[7:9]]) and np.testing.assert_array_equal(
+        qd[3:], [*y[0:3], *y[9:11]]
+    )
