@@ -51,3 +51,15 @@ def test_adaptation_stops_while_a_wheel_saturates_when_asked_to(engine):
         moved[freeze] = (step[saturated].max(), step[~saturated].max())
     assert moved[True][0] == 0.0 and moved[True][1] > 0.0
     assert moved[False][0] > 0.0
+
+
+@pytest.mark.parametrize("engine", ["python", "compiled"])
+def test_progress_is_reported_as_the_episode_runs_and_at_its_end(engine):
+    # 1 s at 1 ms: the Python loop reports every 1000 steps, the compiled one after every 0.25 s block.
+    calls = []
+    sc = scenario.parse(BASE, "r.toml")
+    plant = plants.make_plant("paper")
+    run_episode(plant, catalog.make_controller("backstepping", plant.params), sc, engine=engine,
+                progress=lambda k, n: calls.append((k, n)))  # fmt: skip
+    expected = [(0, 1000), (1000, 1000)] if engine == "python" else [(250, 1000), (500, 1000), (750, 1000), (1000, 1000)]
+    assert calls == expected
