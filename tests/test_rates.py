@@ -61,5 +61,5 @@ def test_progress_is_reported_as_the_episode_runs_and_at_its_end(engine):
     plant = plants.make_plant("paper")
     run_episode(plant, catalog.make_controller("backstepping", plant.params), sc, engine=engine,
                 progress=lambda k, n: calls.append((k, n)))  # fmt: skip
-    expected = [(0, 1000), (1000, 1000)] if engine == "python" else [(250, 1000), (500, 1000), (750, 1000), (1000, 1000)]
-    assert calls == expected
+    steps = [0, 1000] if engine == "python" else [250, 500, 750, 1000]
+    assert calls == [(k, 1000) for k in steps]
