@@ -1,5 +1,6 @@
-"""The controller's rate: its adaptation is an ODE, so the estimates after a second do not depend on
-how often the controller runs (to first order in the period), in either engine, also after a rate drop."""
+"""What the loop does around the controller, in both engines: the controller's rate (adaptation is an
+ODE, so the estimates after a second do not depend on how often the controller runs, to first order
+in the period, also after a rate drop), adaptation frozen under saturation, progress reports."""
 
 import numpy as np
 import pytest
