@@ -4,6 +4,7 @@ import dataclasses
 import hashlib
 import json
 import math
+import sys
 
 import pytest
 
@@ -104,9 +105,26 @@ def test_a_crashing_case_is_reported_while_the_others_run(tmp_path, monkeypatch)
         return real(name, p, overrides)
 
     monkeypatch.setattr(catalog, "make_controller", crash_lqr)
+    shown = []
+
+    class Bar:  # the progress bar: one update per finished episode, crashed ones included
+        def __init__(self, total, desc, enabled):
+            shown.append([total, 0, enabled])
+
+        def update(self, n):
+            shown[-1][1] += n
+
+        def set_postfix_str(self, text):
+            pass
+
+        __enter__ = lambda self: self  # noqa: E731
+        __exit__ = lambda self, *exc: None  # noqa: E731
+
+    monkeypatch.setattr(validate, "bar", Bar)
     report = validate.run_suite(
-        "ci", tmp_path, None, jobs=2, cases=["paper/backstepping", "paper/lqr"], duration_s=2.0, progress=None
+        "ci", tmp_path, None, jobs=2, cases=["paper/backstepping", "paper/lqr"], duration_s=2.0, progress=sys.stderr
     )
+    assert shown == [[6, 6, True]]
     by_name = {c["name"]: c for c in report["cases"]}
     assert "boom" in by_name["paper/lqr"]["error"] and not by_name["paper/lqr"]["passed"]
     assert by_name["paper/backstepping"]["error"] is None
