@@ -279,37 +279,39 @@ def test_designs_by_hand():
     assert sweep.parse_spec("friction=choice:0.3") == ("friction", ("choice", 0.3))
     assert sweep.parse_spec("alpha0_deg=-5") == ("alpha0_deg", ("fixed", -5.0))
     for bad in ("friction=grid:0.3,1,2.5", "friction=grid:0.3,1,0", "friction=grid:1,0.3,2", "friction=0",
-                "friction=uniform:0.5", "alpha0_deg=grid:0,1"):  # fmt: skip
+                "friction=uniform:0.5", "alpha0_deg=grid:0,1", "friction=choice:0.5,0.7,-1"):  # fmt: skip
         with pytest.raises(sweep.SweepError):
             sweep.parse_spec(bad)
 
 
 def test_summary_and_worst_of_a_hand_written_csv(tmp_path):
-    # 8 episodes, 3 converged; one fell, one diverged; a ninth row cut short by a kill is not counted.
+    # 10 episodes, 3 converged; one fell, one diverged; an 11th row cut short by a kill is not counted.
     path = tmp_path / "episodes.csv"
     header = ",".join(sweep.COLUMNS)
     rows = []
     table = [("ok", True, 2.0), ("ok", True, 3.0), ("ok", False, 9.0), ("fell", False, 40.0),
-             ("ok", True, 1.0), ("diverged", False, 12.0), ("ok", False, 7.0), ("ok", False, 8.0)]  # fmt: skip
+             ("ok", True, 1.0), ("diverged", False, 12.0), ("ok", False, 7.0), ("ok", False, 8.0),
+             ("ok", False, 0.5), ("ok", False, "")]  # fmt: skip
     for i, (status, conv, tilt) in enumerate(table):
         row = {c: "" for c in sweep.COLUMNS}
         row.update(index=i, chunk=0, status=status, converged=conv, max_abs_tilt_deg=tilt)
         rows.append(",".join(str(row[c]) for c in sweep.COLUMNS))
-    path.write_text(header + "\n" + "\n".join(rows) + "\n8,0,1.0,2")
+    path.write_text(header + "\n" + "\n".join(rows) + "\n10,0,1.0,2")
     s = sweep.summarize(path, 1.5, 2)
-    assert (s["n_episodes"], s["n_converged"], s["success_rate"]) == (8, 3, 0.375)
-    assert s["status_counts"] == {"ok": 6, "fell": 1, "diverged": 1}
-    ci = scipy.stats.binomtest(3, 8).proportion_ci(0.95, method="wilson")
+    assert (s["n_episodes"], s["n_converged"], s["success_rate"]) == (10, 3, 0.3)
+    assert s["status_counts"] == {"ok": 8, "fell": 1, "diverged": 1}
+    ci = scipy.stats.binomtest(3, 10).proportion_ci(0.95, method="wilson")
     assert s["success_rate_ci95"] == pytest.approx([ci.low, ci.high]) and (s["elapsed_s"], s["resumed_from"]) == (
         1.5,
         2,
     )
-    # 3 of 8 by the Wilson formula itself: (p + z^2/2n +- z sqrt(p(1-p)/n + z^2/4n^2)) / (1 + z^2/n).
-    z, p, n = 1.959964, 3 / 8, 8
+    # 3 of 10 by the Wilson formula itself: (p + z^2/2n +- z sqrt(p(1-p)/n + z^2/4n^2)) / (1 + z^2/n).
+    z, p, n = 1.959964, 3 / 10, 10
     mid, half = p + z * z / (2 * n), z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n))
     assert s["success_rate_ci95"] == pytest.approx([(mid - half) / (1 + z * z / n), (mid + half) / (1 + z * z / n)])
-    # Worst: the fallen ones first (not "ok"), then by the largest peak tilt.
+    # Worst: the fallen ones first (not "ok"), then by the largest peak tilt; no recorded tilt counts as 0.
     assert [int(r["index"]) for r in sweep.worst(path, 4)] == [3, 5, 2, 7]
+    assert [int(r["index"]) for r in sweep.worst(path, 10)][-2:] == [8, 9]
     empty = tmp_path / "none.csv"
     empty.write_text(header + "\n")
     e = sweep.summarize(empty, 0.0, 0)
