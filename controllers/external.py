@@ -11,6 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from controllers.base import Output
+from wipmj.mixer import to_generalized
 
 
 class ExternalTorques:
@@ -30,6 +31,4 @@ class ExternalTorques:
         return x
 
     def output(self, t, zeta, zeta_dot, ref, x) -> Output:
-        tau_l, tau_r = self.torques
-        # The mixer's inverse (wipmj/mixer.py): tau1 = D (tau_r - tau_l) / (2R), tau2 = (tau_l + tau_r) / R.
-        return Output((self.D * (tau_r - tau_l) / (2 * self.R), (tau_l + tau_r) / self.R), np.zeros(0), 0.0)
+        return Output(to_generalized(self.R, self.D, *self.torques), np.zeros(0), 0.0)

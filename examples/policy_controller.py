@@ -13,6 +13,7 @@ import os
 import numpy as np
 
 from wipmj.api import Output
+from wipmj.mixer import to_generalized
 
 
 class PpoPolicy:
@@ -43,7 +44,6 @@ class PpoPolicy:
             obs = np.array([*zeta, *zeta_dot, *ref.theta[:3], *ref.alpha[:3]], dtype=np.float32)
             action, _ = self.model.predict(obs, deterministic=True)
             tau_l, tau_r = self.tau_max * np.clip(action, -1.0, 1.0)  # trained on actions rescaled to [-1, 1]
-            # wheel torques -> (tau1 [N m], tau2 [N]): the mixer's inverse (docs/controllers.md)
-            self.tau = (self.D * (tau_r - tau_l) / (2 * self.R), (tau_l + tau_r) / self.R)
+            self.tau = to_generalized(self.R, self.D, tau_l, tau_r)  # wheel torques -> (tau1 [N m], tau2 [N])
             self.next_t = t + self.period
         return Output(self.tau, np.zeros(0), 0.0)

@@ -3,6 +3,7 @@ B1 tau = [D (tau_r - tau_l) / (2R), (tau_l + tau_r) / R], and the clip at the mo
 
 import pytest
 
+from wipmj import mixer
 from wipmj.mixer import Mixer
 
 R, D, LIM = 0.2, 0.6, 20.0
@@ -25,3 +26,9 @@ def test_each_wheel_is_clipped_at_the_limit_and_flagged():
     assert m.saturate(-19.0, 19.5) == (-19.0, 19.5, False, False)
     assert m.saturate(-20.0, 20.0) == (-20.0, 20.0, False, False)  # at the limit, not beyond it
     assert m.saturate(5.0, -21.0) == (5.0, -20.0, False, True)
+
+
+def test_the_inverse_by_hand_in_the_compiled_and_plain_forms():
+    # 2 N m left, 5 N m right on R = 0.2 m wheels D = 0.6 m apart: yaw 0.6 * 3 / 0.4 = 4.5 N m, forward 7 / 0.2 = 35 N.
+    assert mixer.to_generalized(0.2, 0.6, 2.0, 5.0) == pytest.approx((4.5, 35.0))
+    assert mixer.Mixer(0.2, 0.6, 20.0).to_generalized(2.0, 5.0) == pytest.approx((4.5, 35.0))

@@ -220,8 +220,7 @@ def _block(
         dec = int(st[S_DEC])
         if k % dec == 0:
             if ip[I_CTRL] == CTRL_EXTERNAL:  # wheel torques set from outside (controllers/external.py)
-                tau1 = D * (st[S_EXT_R] - st[S_EXT_L]) / (2 * R)
-                tau2 = (st[S_EXT_L] + st[S_EXT_R]) / R
+                tau1, tau2 = mixer.to_generalized(R, D, st[S_EXT_L], st[S_EXT_R])
                 lyap = 0.0
             elif ip[I_CTRL] == CTRL_LQR:
                 tau1, tau2, lyap = _lqr_law(

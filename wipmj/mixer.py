@@ -18,6 +18,12 @@ def to_wheels(R: float, D: float, tau1: float, tau2: float) -> tuple[float, floa
 
 
 @register_jitable
+def to_generalized(R: float, D: float, tau_l: float, tau_r: float) -> tuple[float, float]:
+    """(tau1 [N m], tau2 [N]) produced by the wheel torques: the inverse of to_wheels."""
+    return D * (tau_r - tau_l) / (2 * R), (tau_l + tau_r) / R
+
+
+@register_jitable
 def saturate(lim: float, tau_l: float, tau_r: float) -> tuple[float, float, bool, bool]:
     """Clip each wheel to +-lim; returns (tau_l, tau_r, left_saturated, right_saturated)."""
     return max(-lim, min(lim, tau_l)), max(-lim, min(lim, tau_r)), abs(tau_l) > lim, abs(tau_r) > lim
@@ -35,7 +41,7 @@ class Mixer:
 
     def to_generalized(self, tau_l: float, tau_r: float) -> tuple[float, float]:
         """(tau1 [N m], tau2 [N]) produced by the wheel torques."""
-        return self.D * (tau_r - tau_l) / (2 * self.R), (tau_l + tau_r) / self.R
+        return to_generalized(self.R, self.D, tau_l, tau_r)
 
     def saturate(self, tau_l: float, tau_r: float) -> tuple[float, float, bool, bool]:
         """Clip each wheel to +-tau_max; returns (tau_l, tau_r, left_saturated, right_saturated)."""
