@@ -1,5 +1,7 @@
 """Two engines, one behaviour: the compiled loop (wipmj.engine) reproduces the Python reference loop."""
 
+import math
+
 import numpy as np
 import pytest
 
@@ -88,3 +90,26 @@ def test_a_controller_without_compiled_form_runs_on_the_python_engine():
     assert ep.n == 200
     with pytest.raises(engine.EngineError, match="cannot run compiled"):
         run_episode(plant, _Custom(), sc, engine="compiled")
+
+
+class _NanState(_Custom):
+    """Finite torques, but an adaptation state that turns NaN: the episode is not a success."""
+
+    name, state_names, n_adaptive = "nan-state", ("x",), 1
+
+    def initial_state(self):
+        return np.zeros(1)
+
+    def output(self, t, zeta, zeta_dot, ref, x):
+        out = super().output(t, zeta, zeta_dot, ref, x)
+        return Output(out.tau, np.array([math.nan if t >= 0.1 else 0.0]), 0.0)
+
+
+def test_a_state_that_turns_nan_ends_the_episode_diverged_and_the_fallback_is_noted_once(capsys):
+    sc = scenario.replace_duration(scenario.load("paper"), 0.2)
+    plant = plants.make_plant("full", None, sc)
+    ep = run_episode(plant, _NanState(), sc)
+    assert ep.status == "diverged"
+    run_episode(plant, _NanState(), sc)
+    err = capsys.readouterr().err
+    assert err.count("controller 'nan-state' has no compiled form; it runs on the Python engine") == 1
