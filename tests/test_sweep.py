@@ -325,3 +325,9 @@ def test_a_result_row_has_each_summary_figure_in_its_column():
     assert row["index"] == 11 and row["chunk"] == 7 and row["friction"] == 0.4 and list(row) == sweep.COLUMNS
     assert all(row[k] == "" for k in batch.VARIABLES if k != "friction")
     assert all(row[k] == f"v-{k}" for k in sweep.COLUMNS[2 + len(batch.VARIABLES) :])
+
+
+def test_an_unknown_executor_is_refused():
+    for spec in ("ray", "locals", "dask:/host"):
+        with pytest.raises(sweep.SweepError, match="expected 'local' or 'dask://HOST:PORT'"):
+            sweep.make_executor(spec, 2)
