@@ -170,12 +170,17 @@ def mutate(module: str, rev: str, timeout: float, max_mutants: int | None = None
 
 def _killed_by_full_run(tree: Path, survivor: dict, work: Path) -> bool:
     """Apply a surviving mutant and run the README's whole default test run on it."""
+    return _killed_by(tree, survivor, work, [])
+
+
+def _killed_by(tree: Path, survivor: dict, work: Path, tests: list[str]) -> bool:
+    """Apply a surviving mutant and run the given tests on it (none: the whole default run)."""
     patch = work / "survivor.diff"
     patch.write_text(survivor["diff"])
     if subprocess.run(["git", "apply", str(patch)], cwd=tree, capture_output=True).returncode != 0:
         return False
     try:
-        r = _run([PY, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider"], tree, timeout=900)
+        r = _run([PY, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider", *tests], tree, timeout=900)
         return r.returncode != 0
     except subprocess.TimeoutExpired:
         return True
@@ -184,8 +189,9 @@ def _killed_by_full_run(tree: Path, survivor: dict, work: Path) -> bool:
 
 
 def recheck(results_path: Path, rev: str) -> list[dict]:
-    """Apply each survivor of an earlier run (its JSON) to a worktree of rev and run the whole
-    default test run on it: which of them the tests added since then kill."""
+    """Apply each survivor of an earlier run (its JSON) to a worktree of rev and run the module's
+    covering tests on it (a part of the default run, so a kill counts): which of them the tests
+    added since then kill."""
     work = Path(tempfile.mkdtemp(prefix="wipmj-recheck-"))
     tree = work / "tree"
     subprocess.run(["git", "worktree", "add", "--detach", str(tree), rev], cwd=ROOT, check=True, capture_output=True)
@@ -195,7 +201,8 @@ def recheck(results_path: Path, rev: str) -> list[dict]:
             for diff in r.get("survivors", []):
                 applies = subprocess.run(["git", "apply", "--check", "-"], cwd=tree, input=diff, text=True,
                                          capture_output=True).returncode == 0  # fmt: skip
-                killed = applies and _killed_by_full_run(tree, {"diff": diff}, work)
+                tests = [f"tests/{t}" for t in MODULES[r["module"]] if (tree / "tests" / t).exists()]
+                killed = applies and _killed_by(tree, {"diff": diff}, work, tests)
                 out.append({"module": r["module"], "diff": diff, "applies": applies, "killed_now": killed})
                 print(f"{r['module']:24s} {'killed' if killed else 'survives' if applies else 'no longer applies'}")
     finally:
