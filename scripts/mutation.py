@@ -168,6 +168,12 @@ def mutate(module: str, rev: str, timeout: float, max_mutants: int | None = None
         shutil.rmtree(work, ignore_errors=True)
 
 
+def _patch(diff: str) -> str:
+    """A cosmic-ray diff as git apply takes it: its last line ends with a newline (without one, git
+    calls the patch corrupt, and until 2026-12-15 every confirmation silently applied nothing)."""
+    return diff if diff.endswith("\n") else diff + "\n"
+
+
 def _killed_by_full_run(tree: Path, survivor: dict, work: Path) -> bool:
     """Apply a surviving mutant and run the README's whole default test run on it."""
     return _killed_by(tree, survivor, work, [])
@@ -176,7 +182,7 @@ def _killed_by_full_run(tree: Path, survivor: dict, work: Path) -> bool:
 def _killed_by(tree: Path, survivor: dict, work: Path, tests: list[str]) -> bool:
     """Apply a surviving mutant and run the given tests on it (none: the whole default run)."""
     patch = work / "survivor.diff"
-    patch.write_text(survivor["diff"])
+    patch.write_text(_patch(survivor["diff"]))
     if subprocess.run(["git", "apply", str(patch)], cwd=tree, capture_output=True).returncode != 0:
         return False
     try:
@@ -199,7 +205,7 @@ def recheck(results_path: Path, rev: str) -> list[dict]:
     try:
         for r in json.loads(results_path.read_text()):
             for diff in r.get("survivors", []):
-                applies = subprocess.run(["git", "apply", "--check", "-"], cwd=tree, input=diff, text=True,
+                applies = subprocess.run(["git", "apply", "--check", "-"], cwd=tree, input=_patch(diff), text=True,
                                          capture_output=True).returncode == 0  # fmt: skip
                 tests = [f"tests/{t}" for t in MODULES[r["module"]] if (tree / "tests" / t).exists()]
                 killed = applies and _killed_by(tree, {"diff": diff}, work, tests)
