@@ -184,7 +184,7 @@ def _killed_by(tree: Path, survivor: dict, work: Path, tests: list[str]) -> bool
     patch = work / "survivor.diff"
     patch.write_text(_patch(survivor["diff"]))
     if subprocess.run(["git", "apply", str(patch)], cwd=tree, capture_output=True).returncode != 0:
-        return False
+        raise RuntimeError(f"a survivor's patch does not apply:\n{survivor['diff']}")  # never count it silently
     try:
         r = _run([PY, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider", *tests], tree, timeout=900)
         return r.returncode != 0
