@@ -113,3 +113,19 @@ def test_a_state_that_turns_nan_ends_the_episode_diverged_and_the_fallback_is_no
     run_episode(plant, _NanState(), sc)
     err = capsys.readouterr().err
     assert err.count("controller 'nan-state' has no compiled form; it runs on the Python engine") == 1
+
+
+class _Raises(_Custom):
+    name = "raises"
+
+    def output(self, t, zeta, zeta_dot, ref, x):
+        if t >= 0.1:
+            raise RuntimeError("sensor fusion lost")
+        return super().output(t, zeta, zeta_dot, ref, x)
+
+
+def test_a_controller_that_raises_ends_the_episode_there_with_the_reason():
+    sc = scenario.replace_duration(scenario.load("paper"), 0.3)
+    ep = run_episode(plants.make_plant("full", None, sc), _Raises(), sc)
+    assert (ep.status, ep.n) == ("error", 100) and ep.t_end_s == pytest.approx(0.1)
+    assert ep.error == "raises at t = 0.100 s: RuntimeError: sensor fusion lost"

@@ -64,3 +64,11 @@ def test_progress_is_reported_as_the_episode_runs_and_at_its_end(engine):
                 progress=lambda k, n: calls.append((k, n)))  # fmt: skip
     steps = [0, 1000] if engine == "python" else [250, 500, 750, 1000]
     assert calls == [(k, 1000) for k in steps]
+
+
+@pytest.mark.parametrize("engine", ["python", "compiled"])
+def test_the_controller_runs_every_period_and_holds_its_command_in_between(engine):
+    # control_rate_hz = 200 on a 1 ms step: a new command at steps 0, 5, 10, ... and none between.
+    _, ep = estimates(BASE + "[run]\ncontrol_rate_hz = 200.0\n", engine)
+    changes = np.flatnonzero(np.any(np.diff(ep.tau_generalized, axis=0) != 0.0, axis=1)) + 1
+    assert len(changes) > 150 and np.all(changes % 5 == 0)

@@ -108,9 +108,12 @@ def test_a_periodic_push_pushes_forward_every_period():
     for t_push in (2.0, 4.0, 6.0):  # 60 N for 0.1 s: +6 N s of forward momentum each time
         k = int(round(t_push * 1000))
         assert v[k + 100] - v[k] > 0.1, t_push
-    # ... and nothing pushes in between
+    # ... and nothing pushes in between, nor before the first one: until 2 s the run is the unpushed one
     quiet = [v[k + 1400] - v[k + 1300] for k in (2000, 4000)]
     assert all(abs(dv) < 0.1 for dv in quiet)
+    calm = run(scenario.parse(text.split("[push]")[0], "calm.toml"))
+    np.testing.assert_array_equal(ep.truth[:2001], calm.truth[:2001])
+    assert not np.array_equal(ep.truth[:2002], calm.truth[:2002])  # the push acts from step 2000 on
 
 
 def test_a_push_period_no_longer_than_the_push_is_an_error():
