@@ -94,3 +94,31 @@ def test_a_scalar_field_given_two_columns_is_an_error():
 
     with pytest.raises(ValueError, match="field t: one column expected, got 2"):
         Encoder({"m": ((Field("t", 1, "double"),), {"t": [0, 1]})})
+
+
+def test_rows_at_the_size_bound_fit_the_buffer():
+    # Every value at its longest encoding, with no slack from nested length reservations: a uint of
+    # 1.5 * 2^62 is a 9-byte varint (the longest a non-negative int64 takes; 10 are reserved),
+    # 20 packed doubles are 160 bytes plus tag and length, a nested
+    # message of one double takes a 1-byte length where 5 are reserved. Rows are written back to
+    # back into one buffer sized by the bound, so a bound one byte short per row corrupts them.
+    from wipmj.protowire import varint_bytes
+
+    big, n = 1.5 * 2.0**62, 300
+    cases = {
+        "uint": ((Field("u", 1, "uint"),), {"u": 0}, np.full((n, 1), big)),
+        "doubles": ((Field("d", 2, "doubles"),), {"d": list(range(20))}, np.full((n, 20), 1.5)),
+        "nested": (
+            (Field("m", 3, "message", fields=(Field("x", 1, "double"),)),),
+            {"m": {"x": 0}},
+            np.full((n, 1), -2.5),
+        ),
+    }
+    expected = {
+        "uint": bytes([0x08]) + varint_bytes(3 * 2**61),
+        "doubles": bytes([0x12]) + varint_bytes(160) + np.full(20, 1.5).tobytes(),
+        "nested": bytes([0x1A, 9, 0x09]) + np.float64(-2.5).tobytes(),
+    }
+    for name, (fields, columns, values) in cases.items():
+        messages = Encoder({name: (fields, columns)}).encode(values)[name]
+        assert messages == [expected[name]] * n, name
