@@ -97,13 +97,14 @@ def test_a_kept_sample_limit_keeps_every_mth_step():
     assert_same(metrics.summarize(thin), metrics.summarize(full), rel=0)
 
 
-def test_a_periodic_push_pushes_forward_every_period():
+@pytest.mark.parametrize("engine", ["python", "compiled"])
+def test_a_periodic_push_pushes_forward_every_period(engine):
     # A forward push on a balancing robot first raises its forward speed (Newton: the impulse is
     # along the heading); with period_s it comes back every period.
     text = SOAK.replace("duration_s = 120.0", "duration_s = 7.0").replace("[sensors]", "[sensors_unused]")
     text = text.replace("t_s = 30.0", "t_s = 2.0").replace("period_s = 30.0", "period_s = 2.0")
     text = text.split("[sensors_unused]")[0] + "[push]" + text.split("[push]")[1]
-    ep = run(scenario.parse(text, "pushes.toml"))
+    ep = run(scenario.parse(text, "pushes.toml"), engine=engine)
     v = ep.truth[:, 4]
     for t_push in (2.0, 4.0, 6.0):  # 60 N for 0.1 s: +6 N s of forward momentum each time
         k = int(round(t_push * 1000))
@@ -111,7 +112,7 @@ def test_a_periodic_push_pushes_forward_every_period():
     # ... and nothing pushes in between, nor before the first one: until 2 s the run is the unpushed one
     quiet = [v[k + 1400] - v[k + 1300] for k in (2000, 4000)]
     assert all(abs(dv) < 0.1 for dv in quiet)
-    calm = run(scenario.parse(text.split("[push]")[0], "calm.toml"))
+    calm = run(scenario.parse(text.split("[push]")[0], "calm.toml"), engine=engine)
     np.testing.assert_array_equal(ep.truth[:2001], calm.truth[:2001])
     assert not np.array_equal(ep.truth[:2002], calm.truth[:2002])  # the push acts from step 2000 on
 
