@@ -42,7 +42,7 @@ MODULES = {
     "wipmj/faults.py": ["test_sensors.py", "test_rates.py", "test_faults.py", "test_runner_memory.py"],
     "wipmj/analytic.py": ["test_analytic.py", "test_model.py", "test_controllers.py", "test_closed_loop.py"],
     "wipmj/plants.py": ["test_closed_loop.py", "test_analytic.py", "test_faults.py", "test_engine.py"],
-    "wipmj/runner.py": ["test_rates.py", "test_closed_loop.py", "test_runner_memory.py", "test_engine.py"],
+    "wipmj/runner.py": ["test_rates.py", "test_runner_memory.py", "test_engine.py", "test_faults.py"],
     "wipmj/engine.py": ["test_rates.py", "test_engine.py", "test_closed_loop.py", "test_gym.py"],
     "controllers/laws.py": ["test_controllers.py", "test_claims.py", "test_closed_loop.py"],
     "controllers/backstepping.py": ["test_controllers.py", "test_rates.py", "test_closed_loop.py", "test_batch.py"],
