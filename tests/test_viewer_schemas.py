@@ -93,6 +93,19 @@ def test_every_channel_of_a_log_is_what_a_viewer_accepts(tmp_path, plant_name):
     )
     # Contact forces exist only where contact is modelled.
     assert ("/contact" in channels) == (plant_name == "mujoco")
+    # The scene is the robot of models/wip.xml, each primitive in its body's frame: the 0.2 x 0.5 x
+    # 0.8 m box 0.4 m above the axle, and per wheel a disc of 0.4 m diameter, 5 cm thick.
+    (scene,) = channels["/scene"][2]
+    by_frame = {}
+    for e in scene.entities:
+        assert e.frame_locked
+        by_frame.setdefault(e.frame_id, []).append(e)
+    (box,) = [c for e in by_frame["pendulum"] for c in e.cubes]
+    assert (box.size.x, box.size.y, box.size.z) == pytest.approx((0.2, 0.5, 0.8))
+    assert (box.pose.position.x, box.pose.position.y, box.pose.position.z) == pytest.approx((0.0, 0.0, 0.4))
+    for wheel in ("wheel_left", "wheel_right"):
+        (disc,) = [c for e in by_frame[wheel] for c in e.cylinders]
+        assert (disc.size.x, disc.size.y, disc.size.z) == pytest.approx((0.4, 0.4, 0.05)), wheel
 
 
 def test_validate_and_sweep_logs_too(tmp_path):
