@@ -239,3 +239,25 @@ def test_bit_flipped_logs_are_one_line_or_recovered(logged, tmp_path, capsys):
             assert main(cmd) in (0, 2)  # recovered what it could, or said why not
             err = capsys.readouterr().err.strip()
             assert len(err.splitlines()) <= 1, err
+
+
+def test_a_log_cut_between_records_is_incomplete_and_a_whole_one_has_the_summary(logged, tmp_path):
+    # MCAP ends with DataEnd, the summary section, the Footer (opcode 0x02, 20 bytes: summary_start,
+    # summary_offset_start, crc) and the magic. Cut just before DataEnd: every message is there,
+    # the file is not complete. The complete file's summary record is the episode's summary.
+    import struct
+
+    from wipmj import mcaplog, metrics
+
+    ep, path = logged
+    data = path.read_bytes()
+    footer = len(data) - 8 - 29
+    assert data[footer] == 0x02
+    summary_start = struct.unpack("<Q", data[footer + 9 : footer + 17])[0]
+    assert data[summary_start - 13] == 0x0F  # DataEnd: opcode, 8-byte length, 4-byte crc
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[: summary_start - 13])
+    log = mcaplog.read_log(cut)
+    assert not log.complete and log.counts["/truth"] == ep.n
+    whole = mcaplog.read_log(path)
+    assert whole.complete and whole.summary["t_converge_s"] == metrics.summarize(ep)["t_converge_s"]

@@ -175,3 +175,19 @@ def test_the_shipped_foxglove_layout_plots_fields_that_logs_have(tmp_path):
         assert isinstance(msg, float), value
     follow = json.loads(shipped)["content"]["items"][0]["content"]["config"]["followTf"]
     assert follow in {t.child_frame_id for t in channels["/tf"][2][-1].transforms}
+
+
+def test_stamps_and_sensors_over_several_seconds(tmp_path):
+    # Past 1 s the stamp's seconds count: sec, nsec = divmod(t in ns, 1e9) (Foxglove plays back by it).
+    # Every sensor group of /sensors holds its columns of the sensor vector (docs/logging.md).
+    path = tmp_path / "long.mcap"
+    ep = recorded_episode(path, plant_name="mujoco", duration=2.5, log_rate=10.0)
+    channels = read_as_a_viewer(path)
+    stamps = [(m.transforms[0].timestamp.seconds, m.transforms[0].timestamp.nanos) for m in channels["/tf"][2]]
+    assert stamps == [divmod(100_000_000 * k, 1_000_000_000) for k in range(25)]
+    sensors = channels["/sensors"][2]
+    for name, cols in [("gyro", (0, 3)), ("quat", (3, 7)), ("enc_pos", (7, 9)), ("enc_vel", (9, 11)), ("accel", (11, 14))]:
+        np.testing.assert_array_equal([list(getattr(m, name)) for m in sensors], ep.sensors[::100, slice(*cols)], name)
+    control = channels["/control"][2]
+    np.testing.assert_array_equal([[m.saturated_l, m.saturated_r] for m in control], ep.saturated[::100])
+    np.testing.assert_array_equal([[m.tau1, m.tau2] for m in control], ep.tau_generalized[::100])
