@@ -186,8 +186,9 @@ def test_stamps_and_sensors_over_several_seconds(tmp_path):
     stamps = [(m.transforms[0].timestamp.seconds, m.transforms[0].timestamp.nanos) for m in channels["/tf"][2]]
     assert stamps == [divmod(100_000_000 * k, 1_000_000_000) for k in range(25)]
     sensors = channels["/sensors"][2]
-    for name, cols in [("gyro", (0, 3)), ("quat", (3, 7)), ("enc_pos", (7, 9)), ("enc_vel", (9, 11)), ("accel", (11, 14))]:
-        np.testing.assert_array_equal([list(getattr(m, name)) for m in sensors], ep.sensors[::100, slice(*cols)], name)
+    groups = {"gyro": (0, 3), "quat": (3, 7), "enc_pos": (7, 9), "enc_vel": (9, 11), "accel": (11, 14)}
+    for name, (a, b) in groups.items():
+        np.testing.assert_array_equal([list(getattr(m, name)) for m in sensors], ep.sensors[::100, a:b], name)
     control = channels["/control"][2]
     np.testing.assert_array_equal([[m.saturated_l, m.saturated_r] for m in control], ep.saturated[::100])
     np.testing.assert_array_equal([[m.tau1, m.tau2] for m in control], ep.tau_generalized[::100])
