@@ -2,6 +2,7 @@
 
 import csv
 import json
+import math
 import subprocess
 import sys
 
@@ -191,3 +192,16 @@ def test_ctrl_c_is_exit_130_and_resume_finishes_the_work(tmp_path, command):
             key=lambda row: int(row["index"]),
         )
         assert strip(out) == strip(whole)
+
+
+def test_bench_end_to_end(tmp_path):
+    # Every figure is a positive throughput or ratio; the analytic model (RK4 on 6 states) outruns
+    # MuJoCo's contact physics by far (~10x measured, docs/performance.md), whatever the machine's load.
+    out = tmp_path / "bench.json"
+    r = wipmj("bench", "--repeats", "1", "--seconds", "0.3", "--json", str(out), "--quiet")
+    assert r.returncode == 0, r.stderr
+    figures = json.loads(out.read_text())
+    rates = {k: v for k, v in figures.items() if k != "settings"}
+    assert len(rates) >= 20 and all(math.isfinite(v) and v > 0 for v in rates.values())
+    assert figures["analytic_steps_per_s"] > 2 * figures["raw_steps_per_s"]
+    assert json.loads(r.stdout) == figures  # the JSON on stdout is the file's
