@@ -159,3 +159,18 @@ def test_the_analytic_plant_in_mujoco_coordinates():
     np.testing.assert_array_equal(q[3:], [*y[3:7], *y[7:9]]) and np.testing.assert_array_equal(
         qd[3:], [*y[0:3], *y[9:11]]
     )
+
+
+def test_a_mujoco_reset_is_seen_from_the_first_step_on():
+    # MuJoCo answers a bad state by resetting its data (its time goes back to 0); the plant reports
+    # that as unstable, also when it happens in the very first step, and not on healthy steps.
+    plant = plants.make_plant("mujoco")
+    for bad_at in (0, 3):
+        plant.reset(np.zeros(3), np.zeros(3))
+        for k in range(5):
+            if k == bad_at:
+                plant.data.qvel[:] = 1e30
+            plant.step(0.0, 0.0)
+            assert plant.unstable() == (k == bad_at), (bad_at, k)
+            if k == bad_at:
+                break
