@@ -470,7 +470,9 @@ class Compiled:
         fp[F_GB], fp[F_GN], fp[F_PB], fp[F_PN], _, fp[F_EN] = sensor_model.parameters()
         # The plant.
         self.y, self.held = np.zeros(SENSOR_SIZE), np.zeros(SENSOR_SIZE)
-        empty2, empty1 = np.zeros((1, 1)), np.zeros(1)
+        # Placeholders for the MuJoCo arrays an analytic plant has not, each as wide as a row of
+        # the real one (xfrc_applied, body_inertia, cfrc_ext): no index the loop uses falls outside.
+        empty2, empty1 = np.zeros((1, 6)), np.zeros(1)
         if isinstance(plant, plants.MujocoPlant):
             m, d = plant.model, plant.data
             ip[I_PLANT], ip[I_BODY] = PLANT_MUJOCO, plant._body
