@@ -77,6 +77,22 @@ def test_settled_is_the_last_two_seconds_only():
     assert details["mujoco: balances"] == "ok" and details["mujoco: within motor limit"] == "saturated 0.0 % of steps"
 
 
+def test_the_settle_check_reports_the_final_tilt():
+    truth = np.zeros((2000, 6))
+    truth[0, 2], truth[-2, 2], truth[-1, 2], truth[-1, 1] = 0.2, math.radians(0.1), math.radians(-0.3), 5.0
+    ep = episode(n=2000, truth=truth)
+    (settle,) = [c for c in validate.closed_loop_checks(ALL, "paper", ep, metrics.summarize(ep)) if "settled" in c.name]
+    assert settle.detail == "final |alpha| 0.300 deg" and settle.passed and settle.row == "paper"
+
+
+def test_builtin_scenarios_and_files_are_found_by_name(tmp_path):
+    mine = tmp_path / "mine.toml"
+    mine.write_text('name = "mine"\n')
+    assert validate.builtin_path("paper") == validate.BUILTIN_DIR / "paper.toml"
+    assert validate.builtin_path(str(mine)) == mine
+    assert validate.builtin_path(str(tmp_path / "absent.toml")) is None
+
+
 def test_rms_tilt_bound_over_the_last_5_s():
     # A constant tilt c over the last 5 s has RMS |c|; before that, anything.
     def rms_check(truth, status="ok"):
@@ -178,6 +194,8 @@ def test_a_case_passes_only_when_every_check_on_every_plant_passes(failing):
         # The table marks only the plant whose check failed, and report.md lists that check with its reason.
         rows = {line.split()[1]: line.split()[-1] for line in validate.table(report).splitlines()[2:5]}
         assert rows == {"mujoco": "pass", "full": "pass", "paper": "FAIL"}
+        gaps = {line.split()[1]: line.split()[10] for line in validate.table(report).splitlines()[2:5]}
+        assert gaps == {"mujoco": "-", "full": "0.0000", "paper": "0.5000"}  # RMS tilt gap to MuJoCo [deg]
         md = validate.markdown(report)
         assert "- **paper/backstepping** — paper: converged by 5 s: never" in md
         assert md.count("\n- **") == 1 and "None." not in md
