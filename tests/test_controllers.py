@@ -197,10 +197,9 @@ def lyapunov_rate(ctrl, plant_variant, zeta, zd, ref, x):
 
 def test_full_regressor_gives_exact_lyapunov_decrease_on_the_full_model():
     ctrl = AdaptiveBackstepping(P, BacksteppingConfig(law="full"))
-    ref = RampHeading(rate_rad_s=0.4)
     for zeta, zd, _, rng in random_states(200, seed=1):
         x = ctrl.true_state * rng.uniform(0.3, 1.7, len(ctrl.true_state))
-        rate, target, _ = lyapunov_rate(ctrl, "full", zeta, zd, ref(rng.uniform(0, 20)), x)
+        rate, target, _ = lyapunov_rate(ctrl, "full", zeta, zd, random_reference(rng), x)  # every derivative used
         assert rate == pytest.approx(target, rel=1e-7, abs=1e-7)
 
 
@@ -208,13 +207,12 @@ def test_full_regressor_gives_exact_lyapunov_decrease_on_the_full_model():
 def test_weighted_law_on_paper_model_decreases_up_to_the_terms_it_neglects(normalised):
     # Ours treats m11 and varpi in V as constants: V_dot is -sum c z^2 plus 1/2 m11_dot z2^2 + 1/2 varpi_dot z4^2.
     ctrl = AdaptiveBackstepping(P, BacksteppingConfig(law="weighted", normalised_gains=normalised))
-    ref = RampHeading(rate_rad_s=0.4)
     for zeta, zd, _, rng in random_states(200, seed=2):
         x = ctrl.true_state.copy()
         x[[2, 7]] = [P.m11(zeta[2]), varpi(zeta[2])]  # exact at this tilt
         x = x * rng.uniform(0.3, 1.7, len(x))
         ctrl.true_state[[2, 7]] = [P.m11(zeta[2]), varpi(zeta[2])]
-        rate, target, neglected = lyapunov_rate(ctrl, "paper", zeta, zd, ref(rng.uniform(0, 20)), x)
+        rate, target, neglected = lyapunov_rate(ctrl, "paper", zeta, zd, random_reference(rng), x)
         assert rate == pytest.approx(target + neglected, rel=1e-7, abs=1e-7)
 
 

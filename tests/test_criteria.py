@@ -41,6 +41,17 @@ def test_a_run_that_converges_by_5_s_unsaturated_and_settles_passes_every_check(
     assert not late["mujoco: converged by 5 s"] and late["mujoco: settled in the last 2 s"]
 
 
+def test_the_motor_limit_check_and_the_table_give_the_saturated_share_in_percent():
+    saturated = np.zeros((2000, 2), dtype=bool)
+    saturated[:200, 0] = True  # 200 of 2000 steps: 10.0 %
+    ep = episode(n=2000, saturated=saturated)
+    limit = [c for c in validate.closed_loop_checks(ALL, "mujoco", ep, metrics.summarize(ep)) if "limit" in c.name]
+    assert limit[0].detail == "saturated 10.0 % of steps"
+    case = {"name": "s/c", "error": None, "plants": {"mujoco": metrics.summarize(ep)}, "gaps": {}, "checks": []}
+    line = validate.table({"cases": [case], "n_cases": 1, "n_failed": 0, "elapsed_s": 1.0}).splitlines()[2]
+    assert line.split()[9] == "10.0"
+
+
 def test_one_saturated_step_breaks_the_motor_limit_check():
     saturated = np.zeros((2000, 2), dtype=bool)
     saturated[1234, 1] = True  # one step of one wheel: 0.05 % of the steps
@@ -106,6 +117,8 @@ def test_rms_tilt_bound_over_the_last_5_s():
     truth[1500:, 2] = 0.0
     truth[1500:1750, 2], truth[1750:, 2] = math.radians(0.6), math.radians(0.4)  # RMS sqrt(0.26) = 0.51
     assert not rms_check(truth)
+    truth[1500:, 2], truth[1500, 2] = math.radians(0.49), math.radians(5.0)  # 5 deg at exactly t_end - 5 s
+    assert not rms_check(truth)  # sqrt((25 + 499 * 0.24) / 500) = 0.54 > 0.5: the window's first sample counts
     assert not rms_check(np.zeros((2000, 6)), status="diverged")
 
 

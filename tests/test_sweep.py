@@ -331,3 +331,27 @@ def test_an_unknown_executor_is_refused():
     for spec in ("ray", "locals", "dask:/host"):
         with pytest.raises(sweep.SweepError, match="expected 'local' or 'dask://HOST:PORT'"):
             sweep.make_executor(spec, 2)
+
+
+def _always_dies(task):
+    import os
+
+    if task["chunk"] == 1:
+        os._exit(9)
+    return _real_run_chunk(task)
+
+
+def test_a_worker_that_always_dies_is_given_up_after_three_fresh_pools(tmp_path, monkeypatch, capsys):
+    params = sweep.design(dict([sweep.parse_spec("alpha0_deg=uniform:0,25")]), 2, seed=3)
+    monkeypatch.setattr(sweep, "run_chunk", _always_dies)
+    with pytest.raises(sweep.SweepError, match="a worker died 4 times; 1 chunks unfinished"):
+        sweep.run_sweep("short", SHORT, "backstepping", params, tmp_path / "d", None, "local", 1, 1, progress=None)
+    err = capsys.readouterr().err
+    assert [f"(retry {i}/3)" in err for i in (1, 2, 3)] == [True] * 3 and "(retry 4/3)" not in err
+    assert [r["index"] for r in rows(tmp_path / "d" / "episodes.csv")] == ["0"]  # the finished chunk is kept
+
+
+def test_more_spec_boundaries():
+    for bad in ("friction=1,2", "alpha0_deg=uniform:1,2,3", "com_height_factor=0", "com_height_factor=-0.5"):
+        with pytest.raises(sweep.SweepError):
+            sweep.parse_spec(bad)

@@ -29,6 +29,7 @@ def test_quick_suite_passes_and_writes_the_report(quick_report):
     assert code == 0
     report = json.loads((out / "report.json").read_text())
     assert report["schema"] == "wipmj.validate/1" and report["passed"] is True
+    assert 0 < report["elapsed_s"] < 600  # wall time of the episodes, not a clock reading
     for key in ["suite", "model", "n_cases", "n_failed", "versions", "criteria", "cases"]:
         assert key in report
     case = report["cases"][0]
