@@ -373,3 +373,17 @@ def test_safeguards_and_configuration_by_hand():
     fixed = AdaptiveBackstepping(P, BacksteppingConfig(adapt=False, leakage=0.05, initial_fraction=1.0))
     assert np.all(fixed.output(0.0, zeta, zd, ref, x).x_dot == 0.0)  # adaptation off: nothing moves
     np.testing.assert_allclose(fixed.initial_state(), truth)
+
+
+def test_the_tracking_errors_and_the_full_laws_constant_parameters():
+    # errors() gives z1..z4 of the paper's definitions (19)-(21), (39)-(41); the full law's true
+    # parameters are constants (no m11(alpha) or varpi(alpha) entries to refresh).
+    ctrl = AdaptiveBackstepping(P, BacksteppingConfig())
+    zeta, zd = np.array([0.3, 1.0, 0.05]), np.array([0.2, 0.5, -0.1])
+    ref = Reference((0.1, 0.4, 0.0, 0.0), (0.01, 0.02, 0.0, 0.0))
+    c1, c3 = ctrl.config.c1, ctrl.config.c3
+    z = ctrl.errors(zeta, zd, ref.theta, ref.alpha, ctrl.initial_state())
+    expected = (0.3 - 0.1, 0.2 - 0.4 + c1 * 0.2, 0.05 - 0.01, -0.1 - 0.02 + c3 * 0.04)
+    np.testing.assert_allclose(z, expected, rtol=1e-12)
+    full = AdaptiveBackstepping(P, BacksteppingConfig(law="full"))
+    np.testing.assert_array_equal(full.true_parameters(0.3), full.true_state)
