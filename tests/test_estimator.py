@@ -43,6 +43,8 @@ def test_heading_starts_in_the_reference_frame_and_unwraps():
     assert nearest_turn(0.1, 2 * math.pi + 0.3) == pytest.approx(2 * math.pi + 0.1)
     assert nearest_turn(0.1, -2 * math.pi) == pytest.approx(-2 * math.pi + 0.1)
     assert nearest_turn(-3.0, 3.0) == pytest.approx(2 * math.pi - 3.0)  # nearer 3.0 than -3.0 is
+    assert nearest_turn(0.1, 4 * math.pi + 0.2) == pytest.approx(4 * math.pi + 0.1)  # two turns away
+    assert nearest_turn(-0.1, -6 * math.pi) == pytest.approx(-6 * math.pi - 0.1)
     est = Estimator(R, theta0=4.0)  # the robot starts at 4.0 rad: its AHRS reads 4.0 - 2 pi
     headings = [est.update(sensors(th, 0.0, 0.0, 0.0))[0][0] for th in np.linspace(4.0, 10.0, 61)]
     np.testing.assert_allclose(headings, np.linspace(4.0, 10.0, 61), atol=1e-9)  # through +-pi and 2 pi

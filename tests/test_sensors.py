@@ -130,7 +130,23 @@ def test_a_kick_is_applied_at_its_step_and_removed_after_its_duration():
     assert on == {10: (5.0, False), 11: (0.0, False)}
 
 
-def test_a_pitch_bias_of_exactly_one_radian_is_applied_too():
-    f = Faults({"imu_bias_step": {"t_s": 0.0, "pitch_deg": math.degrees(1.0), "gyro_rad_s": 0.0}}, 1e-3)
-    out = f.sensors(0.0, reading(theta=0.0, alpha=0.0))
-    np.testing.assert_allclose(out[3:7], rolling.quat_yaw_pitch_roll(0.0, 1.0), atol=1e-15)
+def test_each_draw_goes_to_its_channel_with_its_sign():
+    # corrupt() takes 6 standard normal draws per reading, in the order 3 gyro, 1 pitch, 2 encoder
+    # rates (sensors.py); the same seed's draws, taken here from numpy directly, give each value.
+    noise = SensorNoise(gyro_noise_rad_s=0.01, pitch_noise_deg=0.5, encoder_rate_noise_rad_s=0.2, seed=11)
+    model, draws = SensorModel(noise), np.random.default_rng(11).standard_normal((2, 6))
+    y = reading(theta=0.0, alpha=0.0)
+    for n in draws:  # two readings: the second uses the next six draws
+        out = model.corrupt(y)
+        np.testing.assert_allclose(out[:3], y[:3] + 0.01 * n[:3], atol=1e-15)
+        np.testing.assert_allclose(out[3:7], rolling.quat_yaw_pitch_roll(0.0, math.radians(0.5 * n[3])), atol=1e-15)
+        np.testing.assert_allclose(out[9:11], y[9:11] + 0.2 * n[4:6], atol=1e-15)
+
+
+@pytest.mark.parametrize("rad", [1.0, -1.0])
+def test_a_pitch_error_of_exactly_one_radian_is_applied(rad):
+    out = SensorModel(SensorNoise(pitch_bias_deg=math.degrees(rad))).corrupt(reading(theta=0.0, alpha=0.0))
+    np.testing.assert_allclose(out[3:7], rolling.quat_yaw_pitch_roll(0.0, rad), atol=1e-15)
+    f = Faults({"imu_bias_step": {"t_s": 0.0, "pitch_deg": math.degrees(rad), "gyro_rad_s": 0.0}}, 1e-3)
+    stepped = f.sensors(0.0, reading(theta=0.0, alpha=0.0))
+    np.testing.assert_allclose(stepped[3:7], rolling.quat_yaw_pitch_roll(0.0, rad), atol=1e-15)

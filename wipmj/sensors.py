@@ -16,7 +16,7 @@ import mujoco
 import numpy as np
 from numba.extending import register_jitable
 
-GYRO, QUAT, ENC_POS, ENC_VEL, ACCEL = slice(0, 3), slice(3, 7), slice(7, 9), slice(9, 11), slice(11, 14)
+GYRO, QUAT, ENC_POS, ENC_VEL = slice(0, 3), slice(3, 7), slice(7, 9), slice(9, 11)
 SIZE = 14
 
 
