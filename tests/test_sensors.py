@@ -91,7 +91,12 @@ def test_a_sensor_dropout_lasts_its_duration():
 def test_a_weak_left_motor_scales_only_the_left_wheel_from_its_time():
     f = Faults({"motor_fault": {"t_s": 2.0, "wheel": "left", "torque_factor": 0.5}}, 1e-3)
     assert f.motor_output(1.999, 4.0, -6.0) == (4.0, -6.0)
-    assert f.motor_output(2.0, 4.0, -6.0) == (2.0, -6.0)
+    assert f.motor_output(2.0, 4.0, -6.0) == f.motor_output(9.5, 4.0, -6.0) == (2.0, -6.0)  # and on
+
+
+def test_an_actuator_delay_sends_zero_torque_until_its_first_command_arrives():
+    f = Faults({"actuator_delay": {"periods": 2}}, 1e-3)
+    assert [f.delayed(float(i), -float(i)) for i in range(1, 5)] == [(0.0, 0.0), (0.0, 0.0), (1.0, -1.0), (2.0, -2.0)]
 
 
 def test_a_rate_drop_lengthens_the_control_period():
