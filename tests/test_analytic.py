@@ -7,6 +7,7 @@ round-off; the contact checks are bounded by the soft-contact residual (1 - d).
 import numpy as np
 import pytest
 
+from tests import hand
 from wipmj import analytic, model, modelcheck
 
 
@@ -99,9 +100,8 @@ def test_a_push_at_the_com_by_hand(variant):
     # A horizontal force F along the heading at the CoM, at height L over the axle, tilted by a:
     # generalized force F [0, 1, L cos a] on (theta, s, alpha) (docs/model.md). From rest (no
     # velocity, no torque) at a = 0 the gravity term vanishes, so [v', a''] = M^-1 F [1, L] with
-    # M = [[m22, ML], [ML, m33]] from the robot's numbers (the 20 kg, 0.2 x 0.5 x 0.8 m box at L = 0.4 m).
-    M, m, R, L = 20.0, 2.0, 0.2, 0.4
-    m22, ML, m33 = M + 2 * m + 2 * (m * R**2 / 2) / R**2, M * L, M * L**2 + M * (0.2**2 + 0.8**2) / 12
+    # M = [[m22, ML], [ML, m33]] from the robot's numbers worked by hand (tests/hand.py).
+    m22, ML, m33, L = hand.M22, hand.ML, hand.M33, hand.L
     p = model.extract_params(model.load_model())
     prm = analytic.coefficients(p)
     F = 30.0

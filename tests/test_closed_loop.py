@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 
+from tests import hand
 from wipmj import catalog, metrics, plants, scenario
 from wipmj.runner import run_episode
 
@@ -76,14 +77,13 @@ def test_payload_scales_the_body_mass_and_inertia_at_its_time(plant_name):
     # CoM; the payload (x 1.5 at 5 s) makes it 30 kg with 1.5 times each inertia, wheels untouched.
     sc = scenario.load("payload")
     assert sc.payload == {"t_s": 5.0, "mass_factor": 1.5}
-    box = np.array([0.5**2 + 0.8**2, 0.2**2 + 0.8**2, 0.2**2 + 0.5**2]) / 12
     plant = plants.make_plant(plant_name)
     for t_end, mass in [(4.99, 20.0), (5.01, 30.0)]:
         run_episode(plant, catalog.make_controller("backstepping", plant.params), scenario.replace_duration(sc, t_end))
         p = plant.params
         assert p.M == pytest.approx(mass, rel=1e-12), t_end
-        np.testing.assert_allclose([p.Ixx, p.Iyy, p.Izz], mass * box, rtol=1e-9)
-        assert (p.m, p.Ja, p.L) == pytest.approx((2.0, 0.04, 0.4))
+        np.testing.assert_allclose([p.Ixx, p.Iyy, p.Izz], hand.box_inertia(mass), rtol=1e-9)
+        assert (p.m, p.Ja, p.L) == pytest.approx((hand.m, hand.JA, hand.L))
 
 
 @pytest.mark.parametrize("controller", catalog.CONTROLLERS)

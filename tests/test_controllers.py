@@ -12,6 +12,7 @@ import pytest
 import scipy.linalg
 
 from controllers import AdaptiveBackstepping, BacksteppingConfig, RampHeading, Reference, laws
+from tests import hand
 from wipmj import analytic, model
 from wipmj.mixer import Mixer
 
@@ -248,13 +249,11 @@ def test_lqr_gain_equals_the_one_of_a_hand_linearisation():
     # Forward/tilt of the full model at rest upright, by hand from the robot's numbers (docs/model.md):
     #   m22 v' + ML a''  =  tau2      - 2B/R (v/R - a')     (wheel force, hinge friction on the wheels)
     #   ML v' + m33 a'' = -R tau2 + 2B (v/R - a') + ML g a  (the motors' reaction on the body, gravity)
-    # with m22 = M + 2m + 2Ja/R^2, m33 = M L^2 + Iyy, Iyy of the 0.2 x 0.5 x 0.8 m, 20 kg box.
+    # with m22 = M + 2m + 2Ja/R^2, m33 = M L^2 + Iyy worked by hand from the MJCF (tests/hand.py).
     from controllers.lqr import Lqr
     from wipmj import catalog
 
-    M, m, R, L, B, g = 20.0, 2.0, 0.2, 0.4, 0.05, 9.81
-    Ja, Iyy = m * R**2 / 2, M * (0.2**2 + 0.8**2) / 12
-    m22, ML, m33 = M + 2 * m + 2 * Ja / R**2, M * L, M * L**2 + Iyy
+    R, B, g, m22, ML, m33 = hand.R, hand.B, hand.G, hand.M22, hand.ML, hand.M33
     mass = np.array([[m22, ML], [ML, m33]])
     # rows: generalized force on (v, alpha) per unit of (alpha, alpha_dot, v) and of tau2
     force_x = np.array([[0.0, 2 * B / R, -2 * B / R**2], [ML * g, -2 * B, 2 * B / R]])

@@ -5,6 +5,7 @@ import math
 import mujoco
 import pytest
 
+from tests import hand
 from wipmj import model
 
 
@@ -13,12 +14,9 @@ def test_default_robot_parameters_match_the_design_card():
     # Design values (issue 2): M 20 kg, L 0.4 m, R 0.2 m, m 2 kg, D 0.6 m, 20 N m motors, mu 1.
     assert (p.M, p.L, p.R, p.m, p.D, p.tau_max, p.mu) == pytest.approx((20, 0.4, 0.2, 2, 0.6, 20, 1))
     # Uniform disc of half-thickness 0.025 m: spin m R^2 / 2, diameter m (3 R^2 + h^2) / 12.
-    assert p.Ja == pytest.approx(2 * 0.2**2 / 2)
-    assert p.Jd == pytest.approx(2 * (3 * 0.2**2 + 0.05**2) / 12)
+    assert (p.Ja, p.Jd) == pytest.approx((hand.JA, hand.JD))
     # Box 0.2 x 0.5 x 0.8 m: I = M (b^2 + c^2) / 12 about each axis.
-    assert (p.Ixx, p.Iyy, p.Izz) == pytest.approx(
-        (20 * (0.5**2 + 0.8**2) / 12, 20 * (0.2**2 + 0.8**2) / 12, 20 * (0.2**2 + 0.5**2) / 12)
-    )
+    assert (p.Ixx, p.Iyy, p.Izz) == pytest.approx(hand.box_inertia())
     assert p.g == pytest.approx(9.81) and p.dt == pytest.approx(1e-3)
 
 

@@ -8,6 +8,7 @@ import sys
 
 import pytest
 
+from tests import hand
 from wipmj import catalog, plants, validate
 from wipmj.cli import main
 from wipmj.mcaplog import read_log
@@ -170,18 +171,14 @@ def test_validate_a_variant_robot_end_to_end(variant_path, tmp_path):
 def fixed_law_wheel_torque_at_start():
     """The paper's law (26)-(27), (46)-(47) with exact parameters at the paper scenario's start,
     by hand from the robot's numbers (models/wip.xml): per-wheel torque R tau2/2 + R tau1/D [N m]."""
-    M, m, R, D, L, B, g = 20.0, 2.0, 0.2, 0.6, 0.4, 0.05, 9.81
-    Ja, Jd = m * R**2 / 2, m * (3 * R**2 + 0.05**2) / 12  # uniform 2 kg discs, 5 cm thick
-    Iyy, Izz = M * (0.2**2 + 0.8**2) / 12, M * (0.2**2 + 0.5**2) / 12  # the 0.2 x 0.5 x 0.8 m box
-    m22, ML, m33 = M + 2 * m + 2 * Ja / R**2, M * L, M * L**2 + Iyy
+    R, D, B, g, m22, ML, m33 = hand.R, hand.D, hand.B, hand.G, hand.M22, hand.ML, hand.M33
     a, v0, theta_rate = math.radians(10.0), 0.05, 0.4  # alpha(0), v(0); z1(0) = 0, omega(0) = 0
     c1, c2, c3, c4 = 3.0, 3.0, 10.0, 20.0  # docs/controller.md
     varpi0 = m22 * m33 / ML - ML  # the estimate's value, upright
     z3, z4 = a, c3 * a
     tau2 = varpi0 * (c4 * z4 + z3) + m22 * g * math.tan(a) + 2 * B / R**2 * v0  # (46)-(47)
-    m11_upright = Izz + (m + Ja / R**2) * D**2 / 2 + 2 * Jd  # docs/model.md
     z2 = -theta_rate  # omega(0) = 0 against theta_d_dot = 0.4: both regressors Psi1 vanish
-    tau1 = m11_upright * (-c2 * z2 + c1 * theta_rate)  # (26)-(27)
+    tau1 = hand.M11_UPRIGHT * (-c2 * z2 + c1 * theta_rate)  # (26)-(27)
     return R * tau2 / 2 + R * abs(tau1) / D
 
 
