@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import concurrent.futures
+import contextlib
 import json
 import os
 import shutil
@@ -116,15 +117,29 @@ def _sample(session: Path, cfg: Path, tree: Path, max_mutants: int | None, seed:
             )
 
 
-def mutate(module: str, rev: str, timeout: float, max_mutants: int | None = None, confirm: bool = True) -> dict:
-    """Run one module's mutants in its own worktree of commit rev; the result dict for the JSON report."""
-    work = Path(tempfile.mkdtemp(prefix="wipmj-mutation-"))
+@contextlib.contextmanager
+def _worktree(rev: str, prefix: str):
+    """(work directory, a throw-away git worktree of rev inside it); both removed afterwards."""
+    work = Path(tempfile.mkdtemp(prefix=prefix))
     tree = work / "tree"
     subprocess.run(["git", "worktree", "add", "--detach", str(tree), rev], cwd=ROOT, check=True, capture_output=True)
     try:
+        yield work, tree
+    finally:
+        subprocess.run(["git", "worktree", "remove", "--force", str(tree)], cwd=ROOT, capture_output=True)
+        shutil.rmtree(work, ignore_errors=True)
+
+
+def _covering_tests(tree: Path, module: str) -> list[str]:
+    """MODULES' tests of a module that exist in the tree (an older commit may lack a newer one)."""
+    return [f"tests/{t}" for t in MODULES[module] if (tree / "tests" / t).exists()]
+
+
+def mutate(module: str, rev: str, timeout: float, max_mutants: int | None = None, confirm: bool = True) -> dict:
+    """Run one module's mutants in its own worktree of commit rev; the result dict for the JSON report."""
+    with _worktree(rev, "wipmj-mutation-") as (work, tree):
         cfg, session = work / "config.toml", work / "session.sqlite"
-        # An older commit (--rev) may lack a newer test file.
-        tests = [f"tests/{t}" for t in MODULES[module] if (tree / "tests" / t).exists()]
+        tests = _covering_tests(tree, module)
         cfg.write_text(_config(module, tests, timeout))
         t0 = time.time()
         for cmd in (["cosmic-ray", "init", str(cfg), str(session)], ["cr-filter-operators", str(session), str(cfg)]):
@@ -147,7 +162,7 @@ def mutate(module: str, rev: str, timeout: float, max_mutants: int | None = None
                 killed += 1
                 continue
             survivors.append({"diff": result.get("diff", ""), "job_id": job["job_id"]})
-        confirmed = [s for s in survivors if not (confirm and _killed_by_full_run(tree, s, work))]
+        confirmed = [s for s in survivors if not (confirm and _killed_by(tree, s, work, []))]
         killed += len(survivors) - len(confirmed)
         total = killed + len(confirmed)
         return {
@@ -163,20 +178,12 @@ def mutate(module: str, rev: str, timeout: float, max_mutants: int | None = None
             "minutes": (time.time() - t0) / 60,
             "survivors": [s["diff"] for s in confirmed],
         }
-    finally:
-        subprocess.run(["git", "worktree", "remove", "--force", str(tree)], cwd=ROOT, capture_output=True)
-        shutil.rmtree(work, ignore_errors=True)
 
 
 def _patch(diff: str) -> str:
     """A cosmic-ray diff as git apply takes it: its last line ends with a newline (without one, git
     calls the patch corrupt, and until 2026-12-15 every confirmation silently applied nothing)."""
     return diff if diff.endswith("\n") else diff + "\n"
-
-
-def _killed_by_full_run(tree: Path, survivor: dict, work: Path) -> bool:
-    """Apply a surviving mutant and run the README's whole default test run on it."""
-    return _killed_by(tree, survivor, work, [])
 
 
 def _killed_by(tree: Path, survivor: dict, work: Path, tests: list[str]) -> bool:
@@ -198,22 +205,16 @@ def recheck(results_path: Path, rev: str) -> list[dict]:
     """Apply each survivor of an earlier run (its JSON) to a worktree of rev and run the module's
     covering tests on it (a part of the default run, so a kill counts): which of them the tests
     added since then kill."""
-    work = Path(tempfile.mkdtemp(prefix="wipmj-recheck-"))
-    tree = work / "tree"
-    subprocess.run(["git", "worktree", "add", "--detach", str(tree), rev], cwd=ROOT, check=True, capture_output=True)
     out = []
-    try:
+    with _worktree(rev, "wipmj-recheck-") as (work, tree):
         for r in json.loads(results_path.read_text()):
+            tests = _covering_tests(tree, r["module"])
             for diff in r.get("survivors", []):
                 applies = subprocess.run(["git", "apply", "--check", "-"], cwd=tree, input=_patch(diff), text=True,
                                          capture_output=True).returncode == 0  # fmt: skip
-                tests = [f"tests/{t}" for t in MODULES[r["module"]] if (tree / "tests" / t).exists()]
                 killed = applies and _killed_by(tree, {"diff": diff}, work, tests)
                 out.append({"module": r["module"], "diff": diff, "applies": applies, "killed_now": killed})
                 print(f"{r['module']:24s} {'killed' if killed else 'survives' if applies else 'no longer applies'}")
-    finally:
-        subprocess.run(["git", "worktree", "remove", "--force", str(tree)], cwd=ROOT, capture_output=True)
-        shutil.rmtree(work, ignore_errors=True)
     return out
 
 
