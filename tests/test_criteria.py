@@ -169,6 +169,11 @@ def test_on_a_slippery_floor_physics_must_depart_from_the_no_slip_model():
     assert not gap_verdicts(GOOD_GAP, GOOD_GAP, rolling=False)["physics departs from the no-slip model (wheels slip)"]
 
 
+def finished(ep, plant):
+    """What validate's worker returns for a finished episode (validate.run_one)."""
+    return {"task": {"mcap": f"{plant}.mcap"}, "episode": ep, "summary": metrics.summarize(ep), "error": None}
+
+
 @pytest.mark.parametrize("failing", [None, "mujoco", "paper"])
 def test_a_case_passes_only_when_every_check_on_every_plant_passes(failing):
     # build_report on made-up results: the paper scenario asks for convergence, the motor limit and
@@ -182,12 +187,7 @@ def test_a_case_passes_only_when_every_check_on_every_plant_passes(failing):
         if plant == failing == "mujoco":
             truth[:, 2] = math.radians(3.0)  # never converges
         ep = episode(n=2000, truth=truth)
-        results[("paper", "backstepping", plant)] = {
-            "task": {"mcap": f"{plant}.mcap"},
-            "episode": ep,
-            "summary": metrics.summarize(ep),
-            "error": None,
-        }
+        results[("paper", "backstepping", plant)] = finished(ep, plant)
     report = validate.build_report("paper", [("paper", "backstepping")], results, None, 1.0)
     case = report["cases"][0]
     failed = [c["name"] for c in case["checks"] if not c["passed"]]
@@ -227,12 +227,7 @@ def test_controllers_side_by_side():
             truth[:, 2] += math.radians(0.05) if plant == "paper" else 0.0  # the paper model misses more
             tau = np.full((2000, 2), 4.0 if controller == "backstepping" else 7.5)
             ep = episode(n=2000, truth=truth, tau_wheels=tau)
-            results[("paper", controller, plant)] = {
-                "task": {"mcap": "x.mcap"},
-                "episode": ep,
-                "summary": metrics.summarize(ep),
-                "error": None,
-            }
+            results[("paper", controller, plant)] = finished(ep, plant)
     report = validate.build_report("paper", cases, results, None, 1.0)
     lines = validate.by_controller(report).splitlines()
     assert lines[1].split() == ["scenario", "plant", "backstepping", "pd_balancer.py:PdBalancer"]
