@@ -99,6 +99,8 @@ def test_the_claims_suite_fails_a_wrong_update_law_and_passes_the_right_one(tmp_
         report = json.loads((out / "report.json").read_text())
         results[name] = (r.returncode, {(c["id"], c["plant"]): c["holds"] for c in report["claims"]})
         assert report["controller"] == f"{plugin}:{name}"
+        drawn = sorted(p.name for p in (out / "figures").iterdir())  # the figures of the claims run, no empty others
+        assert drawn == ["theorem1-lyapunov.png", "theorem2-lyapunov.png"]
     assert results["Unchanged"][0] == 0 and results["Unchanged"][1][("theorem2-lyapunov", "paper")] is True
     assert results["WrongSign49"][0] == 1
     assert results["WrongSign49"][1][("theorem2-lyapunov", "paper")] is False

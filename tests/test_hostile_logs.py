@@ -104,3 +104,32 @@ def test_metadata_of_the_wrong_shape_is_damage_not_a_traceback(tmp_path, capsys)
             w.finish()
         assert main(["inspect", str(path), "--quiet"]) in (0, 2)
         assert "Traceback" not in capsys.readouterr().err
+
+
+def test_a_zstd_frame_inflating_past_its_chunks_claim_is_refused_without_the_memory(log, tmp_path):
+    # The chunk declares 1 000 bytes; its zstd frame's own header says 1 GiB. zstandard's decompress()
+    # would allocate what the frame says; the reader inflates at most the chunk's claim.
+    import subprocess
+    import sys
+
+    import zstandard
+
+    path, _ = log
+    data = path.read_bytes()
+    chunk = _first_chunk_offset(data)
+    length = struct.unpack_from("<Q", data, chunk + 1)[0]
+    start, end = struct.unpack_from("<QQ", data, chunk + 9)
+    packer, zeros = zstandard.ZstdCompressor().compressobj(size=2**30), bytes(2**20)  # the size goes in the header
+    bomb = b"".join(packer.compress(zeros) for _ in range(2**10)) + packer.flush()
+    body = struct.pack("<QQQI", start, end, 1000, 0) + struct.pack("<I", 4) + b"zstd" + struct.pack("<Q", len(bomb))
+    record = bytes([0x06]) + struct.pack("<Q", len(body) + len(bomb)) + body + bomb
+    hostile = tmp_path / "bomb.mcap"
+    hostile.write_bytes(data[:chunk] + record + data[chunk + 9 + length :])
+    probe = (
+        "import resource, sys; from wipmj import mcaplog; log = mcaplog.read_log(sys.argv[1], topics={'/truth'}); "
+        "print(log.complete, len(log.messages.get('/truth', [])), resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)"
+    )
+    out = subprocess.run([sys.executable, "-c", probe, str(hostile)], capture_output=True, text=True, check=True)
+    complete, messages, peak_kb = out.stdout.split()
+    assert (complete, messages) == ("False", "0")
+    assert int(peak_kb) < 600_000  # well under the gigabyte the frame asks for (the interpreter and numba: ~250 MB)

@@ -179,13 +179,96 @@ def test_unwritable_output_fails_before_the_episode(tmp_path, capsys):
     assert "does not exist" in capsys.readouterr().err
 
 
-def test_unreachable_rerun_viewer_loses_nothing_else(tmp_path, capsys):
+def test_a_closed_viewer_port_is_one_line_before_any_work(tmp_path):
+    # Nothing listens on port 9: refused at once, in our one line; rerun-sdk, left to it, retried in
+    # the background and printed four lines of its own after ours, at exit.
+    js, log = tmp_path / "r.json", tmp_path / "run.mcap"
+    recorded_episode(log, duration=0.2)
+    for argv in (
+        ["run", "paper", "--duration", "0.2", "--rerun-connect", "rerun+http://127.0.0.1:9/proxy", "--json", str(js)],
+        ["replay", str(log), "--rerun-connect", "rerun+http://127.0.0.1:9/proxy"],
+    ):
+        done = subprocess.run([sys.executable, "-m", "wipmj", *argv], capture_output=True, text=True, timeout=120)
+        assert done.returncode == 2, done.stderr
+        assert done.stderr.count("\n") == 1 and "nothing listening at 127.0.0.1:9" in done.stderr, done.stderr
+        assert not js.exists()
+
+
+def test_a_viewer_lost_mid_run_costs_the_live_view_only(tmp_path):
+    # A listener that accepts and hangs up: the run goes on, its other outputs are written, and the
+    # loss is one warning line (rerun-sdk's own error lines stay out of the terminal).
+    import socket
+    import threading
+
+    server = socket.create_server(("127.0.0.1", 0))
+    port = server.getsockname()[1]
+
+    def hang_up():
+        while True:
+            conn, _ = server.accept()
+            conn.close()
+
+    threading.Thread(target=hang_up, daemon=True).start()
     js = tmp_path / "r.json"
-    code = main(
-        ["run", "paper", "--duration", "0.2", "--rerun-connect", "rerun+http://127.0.0.1:9/proxy", "--json", str(js)]
+    argv = ["run", "paper", "--duration", "0.2", "-q", "--rerun-connect", f"rerun+http://127.0.0.1:{port}/proxy"]
+    done = subprocess.run(
+        [sys.executable, "-m", "wipmj", *argv, "--json", str(js)], capture_output=True, text=True, timeout=120
     )
-    assert code == 1 and js.exists()  # 0.2 s is shorter than the 1.55 s convergence: "not converged", exit 1
-    assert "Rerun viewer unreachable" in capsys.readouterr().err
+    server.close()
+    assert done.returncode == 1 and js.exists()  # 0.2 s is shorter than the 1.55 s convergence: "not converged"
+    assert done.stderr.count("\n") == 1 and "Rerun viewer unreachable" in done.stderr, done.stderr
+
+
+def rrd_rows(path) -> dict:
+    """entity -> its rows (timeline and component values), sorted: a recording's content whatever
+    chunks it was sent in (the recording's own properties, e.g. its start time, left out)."""
+    rows: dict = {}
+    for chunk in rr.chunk.RrdReader(str(path)).stream().to_chunks():
+        if chunk.entity_path.startswith("/__properties"):
+            continue
+        batch = chunk.to_record_batch()
+        names = [n for n in batch.schema.names if n != "rerun.controls.RowId"]
+        cols = [batch.column(n).cast("int64") if n == "sim_time" else batch.column(n) for n in names]
+        values = [c.to_pylist() for c in cols]
+        rows.setdefault(chunk.entity_path, []).extend(repr(r) for r in zip(*values))
+    return {k: sorted(v) for k, v in rows.items()}
+
+
+def test_a_replay_in_blocks_is_the_replay_in_one(logged, tmp_path):
+    # replay streams the log a block of samples at a time: block edges lose and repeat nothing.
+    from wipmj import rerun_view
+
+    _, path = logged
+    recordings = {}
+    for rows in (7, 10**9):
+        out = tmp_path / f"r{rows}.rrd"
+
+        def opened(log, out=out):
+            return rerun_view.open_stream("replay", rrd=str(out))
+
+        log, rec, samples = rerun_view.replay(path, opened, rows=rows)
+        rec.flush()
+        rec.disconnect()
+        assert samples == log.counts["/truth"] == 2000
+        recordings[rows] = rrd_rows(out)
+    assert recordings[7] == recordings[10**9]
+    assert len(recordings[7]["/plots/tilt/truth"]) == 2000
+
+
+def test_replay_memory_does_not_grow_with_the_log(tmp_path):
+    # Python-side peak of replaying a 20 s log against a 2 s one, both at every step: the whole log
+    # held in memory made it ~10x; blocks of 4 000 samples make it at most 2x.
+    import tracemalloc
+
+    peaks = []
+    for duration in (2.0, 20.0):
+        log = tmp_path / f"{duration}.mcap"
+        recorded_episode(log, duration=duration)
+        tracemalloc.start()
+        assert main(["replay", str(log), "--rrd", str(tmp_path / "r.rrd"), "-q"]) == 0
+        peaks.append(tracemalloc.get_traced_memory()[1])
+        tracemalloc.stop()
+    assert peaks[1] < 3 * peaks[0], peaks
 
 
 def test_live_recording_equals_its_replay_entity_by_entity(tmp_path):

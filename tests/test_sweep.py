@@ -157,6 +157,23 @@ def test_dask_cluster_through_the_cli_gives_the_local_results(tmp_path):
     assert strip(rows(tmp_path / "dask" / "episodes.csv")) == strip(rows(tmp_path / "local" / "episodes.csv"))
 
 
+def test_a_silent_listener_as_dask_scheduler_is_one_line_not_a_hang(tmp_path, monkeypatch, capsys):
+    # It accepts the connection and never answers: Client(timeout=...) waited past 70 s for the
+    # scheduler's answer (the timeout covers the connect only); now the wait is WIPMJ_DASK_TIMEOUT_S.
+    import socket
+    import threading
+
+    pytest.importorskip("distributed")
+    server, held = socket.create_server(("127.0.0.1", 0)), []
+    threading.Thread(target=lambda: [held.append(server.accept()) for _ in iter(int, 1)], daemon=True).start()
+    monkeypatch.setenv("WIPMJ_DASK_TIMEOUT_S", "1")
+    args = ["sweep", "paper", "--n", "2", "--vary", "alpha0_deg=uniform:0,20", "--out", str(tmp_path / "d")]
+    assert main([*args, "--executor", f"dask://127.0.0.1:{server.getsockname()[1]}", "--quiet"]) == 2
+    server.close()
+    err = capsys.readouterr().err.strip()
+    assert "no answer within 1 s" in err and "\n" not in err, err
+
+
 def test_an_unreachable_dask_scheduler_is_one_line_and_exit_2(tmp_path, monkeypatch, capsys):
     pytest.importorskip("distributed")
     monkeypatch.setenv("WIPMJ_DASK_TIMEOUT_S", "1")

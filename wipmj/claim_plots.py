@@ -25,8 +25,10 @@ def _save(fig, path: Path) -> str:
 
 
 def plot_all(episodes: dict, ctrl_for, out: Path) -> dict[str, str]:
-    """Write every figure into out; returns claim id -> file name."""
+    """Write the figure of every claim whose episodes ran (claims --case runs some) into out;
+    returns claim id -> file name."""
     names = {}
+    ran = {key for (key, _), ep in episodes.items() if ep is not None and ep.n > 1}
     series = {}
     for plant in PLANTS:
         ep = episodes.get(("main", plant))
@@ -39,6 +41,8 @@ def plot_all(episodes: dict, ctrl_for, out: Path) -> dict[str, str]:
         if ident is not None:
             identities[plant] = ident
     for cid, k in (("theorem1-lyapunov", "2"), ("theorem2-lyapunov", "4")):
+        if not identities:
+            break
         fig, axes = plt.subplots(1, 2, figsize=(11, 4))
         for plant, s in identities.items():
             axes[0].plot(s["t"], s[f"V{k}"] - s[f"N{k}"], color=COLORS[plant], label=plant)
@@ -57,6 +61,19 @@ def plot_all(episodes: dict, ctrl_for, out: Path) -> dict[str, str]:
         axes[0].legend(fontsize=8, loc="upper right")
         names[cid] = _save(fig, out / f"{cid}.png")
 
+    if series:
+        _tracking(series, out, names)
+        _l2(series, ctrl_for, out, names)
+    if ran & {"long", "long-noisy"}:
+        _bounded(episodes, ctrl_for, out, names)
+    if any(key.startswith("fraction=") for key in ran):
+        _no_prior(episodes, out, names)
+    if any(key.startswith("gain:") for key in ran):
+        _gains(episodes, out, names)
+    return names
+
+
+def _tracking(series, out, names) -> None:
     fig, axes = plt.subplots(2, 2, figsize=(11, 6), sharex=True)
     for plant, (_, s) in series.items():
         for i, ax in enumerate(axes.ravel()):
@@ -69,6 +86,8 @@ def plot_all(episodes: dict, ctrl_for, out: Path) -> dict[str, str]:
         ax.set_xlabel("time [s]")
     names["tracking-converges"] = _save(fig, out / "tracking-converges.png")
 
+
+def _l2(series, ctrl_for, out, names) -> None:
     fig, axes = plt.subplots(1, 2, figsize=(11, 4))
     for plant, (ep, s) in series.items():
         cfg = ctrl_for(plant, ()).config
@@ -89,6 +108,8 @@ def plot_all(episodes: dict, ctrl_for, out: Path) -> dict[str, str]:
     axes[0].legend(fontsize=8, loc="lower right")
     names["l2-bound"] = _save(fig, out / "l2-bound.png")
 
+
+def _bounded(episodes, ctrl_for, out, names) -> None:
     for cid, part in (("theorem1-bounded", "heading"), ("theorem2-bounded", "tilt")):
         fig, axes = plt.subplots(1, 2, figsize=(11, 4), sharey=True)
         for ax, key in zip(axes, ("long", "long-noisy")):
@@ -120,6 +141,8 @@ def plot_all(episodes: dict, ctrl_for, out: Path) -> dict[str, str]:
     axes[0].legend(fontsize=8)
     names["theorem3-bounded-signals"] = _save(fig, out / "theorem3-bounded-signals.png")
 
+
+def _no_prior(episodes, out, names) -> None:
     fig, axes = plt.subplots(1, len(PLANTS), figsize=(13, 3.8), sharey=True)
     for ax, plant in zip(axes, PLANTS):
         for f, ls in zip(claims.FRACTIONS, ("-", "--", ":")):
@@ -133,6 +156,8 @@ def plot_all(episodes: dict, ctrl_for, out: Path) -> dict[str, str]:
     axes[0].set_ylabel("tilt alpha [deg]")
     names["remark3-no-prior"] = _save(fig, out / "remark3-no-prior.png")
 
+
+def _gains(episodes, out, names) -> None:
     fig, axes = plt.subplots(2, 3, figsize=(13, 7))
     for row, (subsystem, gain_axes) in enumerate(claims.GAIN_AXES.items()):
         for (key, grid), ls in zip(gain_axes.items(), ("-", "--")):
@@ -154,4 +179,3 @@ def plot_all(episodes: dict, ctrl_for, out: Path) -> dict[str, str]:
             ax.grid(alpha=0.3, which="both")
         axes[row, 0].legend(fontsize=6)
     names["remark-gains"] = _save(fig, out / "remark-gains.png")
-    return names

@@ -15,7 +15,7 @@ from pathlib import Path
 
 from wipmj import progress
 from wipmj.assembly import episode_sinks
-from wipmj.output import RerunError, check_replaceable, exclusive, write_json, write_text
+from wipmj.output import RerunError, atomic_path, check_replaceable, exclusive, write_json, write_text
 
 EXIT_OK, EXIT_CHECK_FAILED, EXIT_USAGE = 0, 1, 2
 PLOT_SAMPLES = 200_000  # --plot draws at most this many samples (every m-th step of a longer run)
@@ -159,39 +159,40 @@ def cmd_run(args) -> int:
 
 
 def cmd_replay(args) -> int:
-    from wipmj import geometry, mcaplog, model, rerun_view
+    from wipmj import rerun_view
 
     rrd_path = _writable(args.rrd, "--rrd")
     if sum(bool(o) for o in (args.rrd, args.rerun, args.rerun_connect)) > 1:
         raise UsageError("choose one Rerun output: --rrd FILE, --rerun or --rerun-connect URL")
     if not (rrd_path or args.rerun or args.rerun_connect):
         raise UsageError("replay needs an output: --rrd OUT.rrd, --rerun or --rerun-connect URL")
-    log = mcaplog.read_log(args.file)
-    xml = log.attachments.get("model.xml")
-    if xml is None:
-        raise mcaplog.LogError(f"{args.file}: no model.xml attachment (the robot geometry is needed for the 3D view)")
-    try:
-        mj = model.load_model_from_string(xml.decode("utf-8"))
-    except (UnicodeDecodeError, model.ModelError) as exc:
-        raise mcaplog.LogError(f"{args.file}: the attached model.xml is damaged ({str(exc).splitlines()[0]})") from None
-    arrays = mcaplog.arrays_from_log(log)
-    rec = rerun_view.open_stream(
-        f"wipmj/{log.meta.get('scenario', 'replay')}",
-        rrd=str(rrd_path) if rrd_path else None,
-        spawn=args.rerun,
-        connect=args.rerun_connect,
-    )
-    offsets = geometry.wheel_offsets(mj)
-    rerun_view.log_static(rec, geometry.robot_shapes(mj))
-    rerun_view.log_series(rec, arrays, offsets)
-    try:
-        rec.flush()
-    except RuntimeError as exc:  # rerun-sdk: nothing listening at --rerun-connect's address
-        raise RerunError(
-            f"{str(exc).splitlines()[0]} (is a viewer listening? rerun --serve-web, or --rrd FILE)"
-        ) from None
+    with contextlib.ExitStack() as stack:  # an existing --rrd is replaced only by a whole replay
+        rrd_tmp = stack.enter_context(atomic_path(rrd_path)) if rrd_path else None
+
+        def open_recording(log):
+            return rerun_view.open_stream(
+                f"wipmj/{log.meta.get('scenario', 'replay')}", rrd=rrd_tmp, spawn=args.rerun, connect=args.rerun_connect
+            )
+
+        bar = None
+
+        def report(samples, log):
+            nonlocal bar
+            bar = bar or progress.bar(log.expected_samples(), "replay", unit="sample")
+            bar.update(samples - bar.n)
+
+        log, rec, samples = rerun_view.replay(args.file, open_recording, progress=report)
+        if bar is not None:
+            bar.close()
+        try:
+            rec.flush()
+            rec.disconnect()  # the file sink closed before the rename
+        except RuntimeError as exc:  # rerun-sdk: nothing listening at --rerun-connect's address
+            raise RerunError(
+                f"{str(exc).splitlines()[0]} (is a viewer listening? rerun --serve-web, or --rrd FILE)"
+            ) from None
     print(
-        f"replayed {len(arrays['t'])} samples ({log.duration_s():.2f} s) of {log.meta.get('scenario')} on "
+        f"replayed {samples} samples ({log.duration_s():.2f} s) of {log.meta.get('scenario')} on "
         f"{log.meta.get('plant')} with {log.meta.get('controller')}" + (f" to {rrd_path}" if rrd_path else "")
     )
     if not log.complete:
@@ -213,7 +214,7 @@ def recovery_line(log) -> str:
 def cmd_inspect(args) -> int:
     from wipmj import mcaplog
 
-    log = mcaplog.read_log(args.file, topics={"/truth"})
+    log = mcaplog.read_log(args.file, topics=set())  # counts, metadata and the /truth span: no message kept
     m = log.meta
     print(f"{args.file}: wipmj log, {'complete' if log.complete else 'TRUNCATED'}")
     print(

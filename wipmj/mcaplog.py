@@ -15,18 +15,23 @@ everything before a cut, and decodes both protobuf and the JSON channels of olde
 from __future__ import annotations
 
 import dataclasses
+import io
 import json
 import platform
 import queue
 import re
+import struct
 import subprocess
 import threading
 import time
+import zlib
 from pathlib import Path
 
 import numpy as np
+from mcap.data_stream import ReadDataStream
+from mcap.opcode import Opcode
 from mcap.records import Attachment, Channel, Chunk, DataEnd, Footer, Message, Metadata, Schema
-from mcap.stream_reader import StreamReader, breakup_chunk
+from mcap.stream_reader import StreamReader
 
 import wipmj
 from wipmj.output import OutputError, check_replaceable, writing
@@ -129,34 +134,46 @@ def git_commit() -> str:
 
 
 class _File:
-    """The log file as foxglove-sdk's writer sees it. The writer reports a failed write only as
-    'I/O error', so the OSError (ENOSPC, EROFS, ...) is kept here to be named; after it the file
-    is dead: later writes (the writer closing at exit) are dropped, the bytes on disk stay as they are."""
+    """The log file as foxglove-sdk's writer sees it. The first failed write (ENOSPC, EROFS, ...) is
+    kept here, to be raised by the sink (raised into the writer, it became one 'error logging message'
+    line per message logged after it); from then on the file is dead: writes are dropped, the bytes on
+    disk stay as they are, readable up to the last whole chunk."""
 
     def __init__(self, path: Path):
         check_replaceable(path)
         self.f = open(path, "wb")
         self.error: OSError | None = None
         self.dead = False
+        self.pos = self.end = 0  # kept here, so a dead file still tells the writer consistent positions
 
     def _guard(self, fn, *args):
-        try:
-            return fn(*args)
-        except OSError as exc:
-            self.error = self.error or exc
-            raise
+        if not self.dead:
+            try:
+                fn(*args)
+            except OSError as exc:
+                self.error, self.dead = exc, True
 
     def write(self, b):
-        return len(b) if self.dead else self._guard(self.f.write, b)
+        self._guard(self.f.write, b)
+        self.pos += len(b)
+        self.end = max(self.end, self.pos)
+        return len(b)
 
-    def seek(self, *args):
-        return 0 if self.dead else self._guard(self.f.seek, *args)
+    def seek(self, offset, whence=0):
+        self._guard(self.f.seek, offset, whence)
+        self.pos = offset + (0, self.pos, self.end)[whence]
+        return self.pos
 
     def tell(self):
-        return 0 if self.dead else self._guard(self.f.tell)
+        return self.pos
 
     def flush(self):
-        return None if self.dead else self._guard(self.f.flush)
+        self._guard(self.f.flush)
+
+    def check(self) -> None:
+        """Raise the write error, if a write failed."""
+        if self.error is not None:
+            raise self.error
 
     def kill(self) -> None:
         self.dead = True
@@ -215,6 +232,8 @@ class FoxgloveSink:
                 self._open_file(meta, true_estimates, scenario_text, model_xml)
             self._open_channels(meta.get("plant") == "mujoco")
             self._scene(shapes)
+            if self._file is not None:
+                self._file.check()
 
     # --- set-up --------------------------------------------------------------------------------
 
@@ -352,6 +371,8 @@ class FoxgloveSink:
         if self._writer is not None and self._unflushed >= CHUNK_ROWS:
             self._writer.flush()  # the chunk is on disk: a kill from here on loses only later rows
             self._unflushed = 0
+        if self._file is not None:
+            self._file.check()
 
     def _block(self, rec: dict, start: int, stop: int):
         """(values, log times in ns) of the block's logged rows: one matrix of every value, whose
@@ -443,6 +464,7 @@ class FoxgloveSink:
             if summary is not None:
                 self._writer.write_metadata("summary", {"json": json.dumps(summary, default=str)})
             self._writer.close()
+            self._file.check()
             self._file.f.close()
 
 
@@ -492,12 +514,13 @@ class LogData:
     """What a (possibly truncated) wipmj MCAP file holds."""
 
     complete: bool
-    meta: dict
+    meta: dict  # None only while read_log is reading
     summary: dict | None
     attachments: dict[str, bytes]
     counts: dict[str, int]
-    messages: dict[str, list[dict]]
+    messages: dict[str, list[dict]]  # per topic, in the order read
     schemas: dict[str, tuple[str, str]] = dataclasses.field(default_factory=dict)  # topic: (name, encoding)
+    truth_span: tuple[float, float] | None = None  # t of the first and the last /truth message [s]
 
     def format(self) -> str:
         """The log format: 2 (protobuf, wipmj >= 0.2), 1 (JSON channels, wipmj 0.1)."""
@@ -505,12 +528,18 @@ class LogData:
 
     def duration_s(self) -> float:
         """Simulated time covered by the /truth channel."""
-        truth = self.messages.get("/truth", [])
-        return (
-            truth[-1]["t"] - truth[0]["t"] + float(self.meta.get("dt_s", 0)) * int(self.meta.get("log_every", 1))
-            if truth
-            else 0.0
-        )
+        if self.truth_span is None:
+            return 0.0
+        first, last = self.truth_span
+        return last - first + float(self.meta.get("dt_s", 0)) * int(self.meta.get("log_every", 1))
+
+    def expected_samples(self) -> int | None:
+        """How many samples per channel the whole episode has, from its scenario and log rate."""
+        try:
+            step = float(self.meta.get("dt_s", "nan")) * int(self.meta.get("log_every", 1))
+            return max(1, round(self.expected_duration_s() / step))
+        except (TypeError, ValueError, ZeroDivisionError, OverflowError):
+            return None
 
     def expected_duration_s(self) -> float | None:
         """The scenario's duration, from the attached TOML."""
@@ -536,7 +565,9 @@ MAX_SCHEMA_DEPTH = 8
 
 def _chunk_records(chunk: Chunk):
     """The records of a chunk, decompressed within its declared size (and MAX_CHUNK_BYTES) and checked
-    against its CRC; ValueError for a chunk that claims too much, inflates past its claim or is damaged."""
+    against its CRC; ValueError for a chunk that claims too much, inflates past its claim or is damaged.
+    Messages are cut out of the bytes directly (mcap's breakup_chunk reads them field by field through
+    a stream object: most of the time of reading a long log)."""
     size = chunk.uncompressed_size
     if size > MAX_CHUNK_BYTES:
         raise ValueError(f"a chunk claims {size} bytes uncompressed (limit {MAX_CHUNK_BYTES})")
@@ -544,15 +575,61 @@ def _chunk_records(chunk: Chunk):
         import lz4.frame
 
         data = lz4.frame.LZ4FrameDecompressor().decompress(chunk.data, max_length=size + 1)
-        if len(data) != size:
-            raise ValueError("an lz4 chunk inflates past its declared size")
-        chunk = dataclasses.replace(chunk, compression="", data=data)
-    return breakup_chunk(chunk, validate_crc=True)  # zstd: bounded by the declared size
+    elif chunk.compression == "zstd":
+        import zstandard
+
+        # (decompress() would allocate whatever the frame header claims, whatever the chunk declared)
+        data = zstandard.ZstdDecompressor().stream_reader(chunk.data).read(size + 1)
+    elif chunk.compression == "":
+        data = chunk.data
+    else:
+        raise ValueError(f"a chunk compressed with {chunk.compression!r} (expected zstd, lz4 or none)")
+    if len(data) != size:
+        raise ValueError("a chunk inflates to other than its declared size")
+    if chunk.uncompressed_crc != 0 and zlib.crc32(data) != chunk.uncompressed_crc:
+        raise ValueError("a chunk's CRC does not match its bytes")
+    view, pos = memoryview(data), 0
+    while pos < size:
+        opcode, length = _RECORD_HEAD.unpack_from(data, pos)
+        start, pos = pos + _RECORD_HEAD.size, pos + _RECORD_HEAD.size + length
+        if pos > size:
+            raise ValueError("a record runs past the end of its chunk")
+        if opcode == Opcode.MESSAGE:
+            channel_id, sequence, log_time, publish_time = _MESSAGE_HEAD.unpack_from(data, start)
+            yield Message(channel_id, log_time, bytes(view[start + _MESSAGE_HEAD.size : pos]), publish_time, sequence)
+        elif opcode in (Opcode.CHANNEL, Opcode.SCHEMA):
+            record = (Channel if opcode == Opcode.CHANNEL else Schema).read(ReadDataStream(io.BytesIO(view[start:pos])))
+            yield record
 
 
-def read_log(path: str | Path, topics: set[str] | None = None) -> LogData:
+class _ConsumerError(Exception):
+    """An error of read_log's on_message, carried past the handler that takes errors for damage."""
+
+    def __init__(self, error: BaseException):
+        self.error = error
+
+
+class _Reader(StreamReader):
+    """mcap's streaming reader, skipping the message indexes it would parse entry by entry (a third of
+    the time of reading a long log; the reader reads every message anyway)."""
+
+    def _read_record(self, opcode: int, length: int):
+        if opcode == Opcode.MESSAGE_INDEX:
+            self._stream.read(length)
+            return None
+        return super()._read_record(opcode, length)
+
+
+_RECORD_HEAD = struct.Struct("<BQ")  # opcode, length (https://mcap.dev/spec#records)
+_MESSAGE_HEAD = struct.Struct("<HIQQ")  # channel id, sequence, log time, publish time
+
+
+def read_log(path: str | Path, topics: set[str] | None = None, on_message=None) -> LogData:
     """Read every record up to the end or the first damaged byte (a CRC that does not match, a record
-    or chunk past the bounds above); LogError if it is no wipmj log or its schemas are not a log's."""
+    or chunk past the bounds above); LogError if it is no wipmj log or its schemas are not a log's.
+    The messages of `topics` (all if None) are decoded to dicts and kept in LogData.messages or, with
+    on_message, handed to on_message(topic, message, log) as they are read, so memory does not grow
+    with the log (log: the LogData read so far; a wipmj log's metadata and attachments come first)."""
     path = Path(path)
     if not path.is_file():
         raise LogError(f"log file not found: {path}")
@@ -563,15 +640,12 @@ def read_log(path: str | Path, topics: set[str] | None = None) -> LogData:
         if head != MAGIC:
             raise LogError(f"{path} is not an MCAP file (bad magic bytes)")
         f.seek(0)
+        log = LogData(complete=False, meta=None, summary=None, attachments={}, counts={}, messages={})
         schemas: dict[int, Schema] = {}
         channels: dict[int, str] = {}
         decoders: dict[int, object] = {}
-        topic_schemas: dict[str, tuple[str, str]] = {}
-        meta, summary, attachments = None, None, {}
-        messages: dict[str, list[dict]] = {}
-        counts: dict[str, int] = {}
-        complete = False
-        reader = StreamReader(f, skip_magic=False, emit_chunks=True, validate_crcs=True,
+        first_truth = last_truth = None  # (decoder, bytes): only these two /truth messages are decoded for the span
+        reader = _Reader(f, skip_magic=False, emit_chunks=True, validate_crcs=True,
                               record_size_limit=MAX_RECORD_BYTES)  # fmt: skip
 
         def records():
@@ -580,37 +654,54 @@ def read_log(path: str | Path, topics: set[str] | None = None) -> LogData:
 
         try:
             for record in records():
-                if isinstance(record, Schema):
+                if isinstance(record, Message):
+                    topic = channels.get(record.channel_id, "?")
+                    log.counts[topic] = log.counts.get(topic, 0) + 1
+                    if topic == "/truth":
+                        last_truth = (decoders[record.channel_id], record.data)
+                        first_truth = first_truth or last_truth
+                    if topics is None or topic in topics:
+                        msg = decoders[record.channel_id](record.data)
+                        if on_message is None:
+                            log.messages.setdefault(topic, []).append(msg)
+                        else:
+                            try:
+                                on_message(topic, msg, log)
+                            except Exception as exc:  # noqa: BLE001 - the consumer's, not the log's
+                                raise _ConsumerError(exc) from None
+                elif isinstance(record, Schema):
                     schemas[record.id] = record
                 elif isinstance(record, Channel):
                     channels[record.id] = record.topic
                     schema = schemas.get(record.schema_id)
                     decoders[record.id] = _decoder(record, schema)  # LogError for a hostile schema
-                    topic_schemas[record.topic] = (schema.name if schema else "", record.message_encoding)
-                elif isinstance(record, Message):
-                    topic = channels.get(record.channel_id, "?")
-                    counts[topic] = counts.get(topic, 0) + 1
-                    if topics is None or topic in topics:
-                        messages.setdefault(topic, []).append(decoders[record.channel_id](record.data))
+                    log.schemas[record.topic] = (schema.name if schema else "", record.message_encoding)
                 elif isinstance(record, Metadata):
                     if record.name == "wipmj":
-                        meta = dict(record.metadata)
+                        log.meta = dict(record.metadata)
                     elif record.name == "summary":
                         parsed = json.loads(record.metadata.get("json", "null"))
                         if not isinstance(parsed, dict):  # a summary is an object; anything else is damage
                             raise ValueError("the summary record is not an object")
-                        summary = parsed
+                        log.summary = parsed
                 elif isinstance(record, Attachment):
-                    attachments[record.name] = bytes(record.data)
+                    log.attachments[record.name] = bytes(record.data)
                 elif isinstance(record, (DataEnd, Footer)):
-                    complete = True
+                    log.complete = True
         except LogError:
             raise
+        except _ConsumerError as failed:
+            raise failed.error from None
         except Exception:  # noqa: BLE001 - damaged bytes make the parser raise anything (struct, zstd, CRC, ...)
-            complete = False
-    if meta is None:
+            log.complete = False
+    if log.meta is None:
         raise LogError(f"{path} is an MCAP file but not a wipmj log (no 'wipmj' metadata record)")
-    return LogData(complete, meta, summary, attachments, counts, messages, topic_schemas)
+    if first_truth is not None:
+        try:
+            log.truth_span = tuple(float(decode(data)["t"]) for decode, data in (first_truth, last_truth))
+        except Exception:  # noqa: BLE001 - a /truth message without a time: the span is unknown
+            log.truth_span = None
+    return log
 
 
 def _decoder(channel: Channel, schema: Schema | None):
@@ -631,7 +722,8 @@ def _decoder(channel: Channel, schema: Schema | None):
                 f"channel {channel.topic}: schema {schema.name!r} expands to {fields} fields, {depth} deep "
                 f"(a wipmj log's stay within {MAX_SCHEMA_FIELDS} and {MAX_SCHEMA_DEPTH})"
             )
-        return lambda data: as_dict(cls.FromString(data))
+        convert = _converter(cls.DESCRIPTOR)
+        return lambda data: convert(cls.FromString(data))
     raise LogError(f"channel {channel.topic}: unsupported encoding {channel.message_encoding!r}")
 
 
@@ -654,14 +746,31 @@ def _expanded_size(descriptor, depth: int = 1, seen: tuple = ()) -> tuple[int, i
 def as_dict(msg) -> dict:
     """A decoded protobuf message as the dict of its fields (every field, defaults included: proto3
     leaves zeros out of the bytes)."""
-    out = {}
-    for fd in msg.DESCRIPTOR.fields:
-        v = getattr(msg, fd.name)
-        if fd.message_type is not None:
-            out[fd.name] = [as_dict(m) for m in v] if _repeated(fd) else as_dict(v)
-        else:
-            out[fd.name] = list(v) if _repeated(fd) else v
-    return out
+    return _converter(msg.DESCRIPTOR)(msg)
+
+
+def _converter(descriptor, made: dict | None = None):
+    """message -> dict for one message type, its fields' kinds looked up once, not per message."""
+    made = {} if made is None else made  # descriptor -> converter, for the sub-messages
+    convert = made.get(descriptor)
+    if convert is None:
+        plan = []
+        for fd in descriptor.fields:
+            inner = _converter(fd.message_type, made) if fd.message_type is not None else None
+            plan.append((fd.name, inner, _repeated(fd)))
+
+        def convert(msg):
+            out = {}
+            for name, inner, repeated in plan:
+                v = getattr(msg, name)
+                if inner is not None:
+                    out[name] = [inner(m) for m in v] if repeated else inner(v)
+                else:
+                    out[name] = list(v) if repeated else v
+            return out
+
+        made[descriptor] = convert
+    return convert
 
 
 def _repeated(fd) -> bool:
@@ -669,31 +778,69 @@ def _repeated(fd) -> bool:
     return fd.label == fd.LABEL_REPEATED if is_repeated is None else is_repeated
 
 
+EPISODE_TOPICS = ("/truth", "/estimate", "/reference", "/control", "/adaptation")  # what arrays_from_log reads
+
+
 def arrays_from_log(log: LogData) -> dict:
     """The episode arrays; LogError if messages decode but do not have the fields a wipmj log has."""
+    return arrays_from_messages(log.messages, log.meta)
+
+
+def arrays_from_messages(messages: dict[str, list[dict]], meta: dict) -> dict:
+    """The episode arrays of the samples every EPISODE_TOPICS channel holds (a cut log's channels end
+    a few messages apart); LogError for messages without the fields a wipmj log has."""
     try:
-        return _arrays_from_log(log)
+        return _arrays(messages, meta)
     except (KeyError, TypeError, ValueError, IndexError) as exc:
         raise LogError(f"damaged messages in the log ({type(exc).__name__}: {exc})") from None
 
 
-def _arrays_from_log(log: LogData) -> dict:
+def _arrays(messages: dict[str, list[dict]], meta: dict) -> dict:
     """The episode arrays (t, truth, estimate, reference, tau_wheels, tau_generalized, estimates, lyapunov, qpos)."""
-    truth = log.messages.get("/truth", [])
-    n = min(len(log.messages.get(t, [])) for t in ("/truth", "/estimate", "/reference", "/control", "/adaptation"))
-    names = json.loads(log.meta.get("estimate_names", "[]"))
-    est, ref, ctl, ada = (log.messages.get(t, [])[:n] for t in ("/estimate", "/reference", "/control", "/adaptation"))
+    n = min(len(messages.get(t, [])) for t in EPISODE_TOPICS)
+    names = json.loads(meta.get("estimate_names", "[]"))
+    truth, est, ref, ctl, ada = (messages.get(t, [])[:n] for t in EPISODE_TOPICS)
     return {
-        "t": np.array([m["t"] for m in truth[:n]]),
-        "truth": np.array([m["zeta"] + m["zeta_dot"] for m in truth[:n]]).reshape(n, 6),
-        "qpos": np.array([m["qpos"] for m in truth[:n]]).reshape(n, 9),
+        "t": np.array([m["t"] for m in truth], dtype=float).reshape(n),
+        "truth": np.array([m["zeta"] + m["zeta_dot"] for m in truth]).reshape(n, 6),
+        "qpos": np.array([m["qpos"] for m in truth]).reshape(n, 9),
         "estimate": np.array([m["zeta"] + m["zeta_dot"] for m in est]).reshape(n, 6),
         "reference": np.array([m["theta_d"] + m["alpha_d"] for m in ref]).reshape(n, 6),
         "tau_generalized": np.array([[m["tau1"], m["tau2"]] for m in ctl]).reshape(n, 2),
         "tau_wheels": np.array([[m["tau_l"], m["tau_r"]] for m in ctl]).reshape(n, 2),
         # by position: format 2 names the fields with field_name(name), format 1 with the names
         "estimates": np.array([list(m["estimates"].values()) for m in ada]).reshape(n, len(names)),
-        "lyapunov": np.array([m["lyapunov"] for m in ada]),
+        "lyapunov": np.array([m["lyapunov"] for m in ada], dtype=float).reshape(n),
         "estimate_names": names,
-        "true_estimates": json.loads(log.meta.get("true_estimates", "[]")),  # older logs: none
+        "true_estimates": json.loads(meta.get("true_estimates", "[]")),  # older logs: none
     }
+
+
+class EpisodeBlocks:
+    """An on_message for read_log: gathers the EPISODE_TOPICS messages and hands the episode arrays
+    of every `rows` samples to emit(arrays, log), then the rest at finish(log); at most `rows` samples
+    per channel are held (plus a cut log's few extra on one channel)."""
+
+    def __init__(self, emit, rows: int = 4000):
+        self.emit, self.rows = emit, rows
+        self.pending: dict[str, list[dict]] = {t: [] for t in EPISODE_TOPICS}
+        self.samples = 0
+
+    def __call__(self, topic: str, msg: dict, log: LogData) -> None:
+        held = self.pending.get(topic)
+        if held is None:
+            return
+        held.append(msg)
+        if len(held) >= self.rows and all(len(m) >= self.rows for m in self.pending.values()):
+            self._hand_on(self.rows, log)
+
+    def finish(self, log: LogData) -> None:
+        """Hand on what is left (the samples every channel holds)."""
+        self._hand_on(min(len(m) for m in self.pending.values()), log)
+
+    def _hand_on(self, n: int, log: LogData) -> None:
+        block = {t: m[:n] for t, m in self.pending.items()}
+        for m in self.pending.values():
+            del m[:n]
+        self.samples += n
+        self.emit(arrays_from_messages(block, log.meta), log)

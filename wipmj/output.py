@@ -73,23 +73,40 @@ _FILE_MODE = 0o666 & ~_umask()
 
 
 @contextlib.contextmanager
-def atomic(path, binary: bool = False):
-    """A file object to write path's new content to: a temporary file created exclusively, with an
-    unpredictable name, beside path (never followed through a link), renamed over path when the block
-    ends without error and removed otherwise. OSError becomes OutputError naming path."""
+def _beside(path):
+    """(fd, name) of a temporary file for path's new content: created exclusively, with an
+    unpredictable name, beside path (never followed through a link), renamed over path when the
+    block ends without error and removed otherwise. OSError becomes OutputError naming path."""
     path = Path(path)
     with writing(path):
         check_replaceable(path)
         fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent or ".")
         try:
             os.fchmod(fd, _FILE_MODE)  # as an ordinary open() would create it, not mkstemp's 0600
-            with os.fdopen(fd, "wb" if binary else "w", **({} if binary else {"encoding": "utf-8"})) as f:
-                yield f
+            yield fd, tmp
             os.replace(tmp, path)
         except BaseException:
             with contextlib.suppress(OSError):
                 os.unlink(tmp)
             raise
+
+
+@contextlib.contextmanager
+def atomic(path, binary: bool = False):
+    """A file object to write path's new content to, replacing path only once complete (_beside)."""
+    with (
+        _beside(path) as (fd, _),
+        os.fdopen(fd, "wb" if binary else "w", **({} if binary else {"encoding": "utf-8"})) as f,
+    ):
+        yield f
+
+
+@contextlib.contextmanager
+def atomic_path(path):
+    """The name of the temporary file (_beside) for a writer that opens files by name itself."""
+    with _beside(path) as (fd, tmp):
+        os.close(fd)
+        yield tmp
 
 
 def write_json(path: Path, data: dict) -> None:

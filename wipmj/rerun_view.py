@@ -8,11 +8,20 @@ import os
 import sys
 
 import numpy as np
-import rerun as rr
-import rerun.blueprint as rrb
 
-from wipmj.geometry import quat_about_y
-from wipmj.output import RerunError
+# rerun-sdk logs a lost viewer connection itself, several lines at exit, after the one line we print
+# for it; its logger reads RUST_LOG once, at import (the user's RUST_LOG, if set, stands).
+_USER_RUST_LOG = os.environ.get("RUST_LOG")
+if _USER_RUST_LOG is None:
+    os.environ["RUST_LOG"] = "warn,re_grpc_client=off,re_sdk::recording_stream=off"
+import rerun as rr  # noqa: E402
+import rerun.blueprint as rrb  # noqa: E402
+
+if _USER_RUST_LOG is None:
+    del os.environ["RUST_LOG"]  # not for a spawned viewer
+
+from wipmj.geometry import quat_about_y  # noqa: E402
+from wipmj.output import RerunError  # noqa: E402
 
 TIMELINE = "sim_time"
 
@@ -141,8 +150,32 @@ def log_series(rec: rr.RecordingStream, a: dict, wheel_offsets) -> None:
         )
 
 
+def _check_listening(url: str) -> None:
+    """RerunError unless something accepts TCP connections at url's host and port: rerun-sdk would
+    retry in the background and print its own errors at exit, after ours."""
+    import socket
+    import urllib.parse
+
+    try:
+        parts = urllib.parse.urlsplit(url.removeprefix("rerun+"))
+        host, port = parts.hostname, parts.port or {"http": 80, "https": 443}.get(parts.scheme)
+    except ValueError as exc:
+        raise RerunError(f"--rerun-connect {url!r}: {exc} (expected e.g. rerun+http://127.0.0.1:9876/proxy)") from None
+    if not host or not port:
+        raise RerunError(f"--rerun-connect {url!r}: no host and port (expected e.g. rerun+http://127.0.0.1:9876/proxy)")
+    try:
+        socket.create_connection((host, port), timeout=5).close()
+    except OSError as exc:
+        raise RerunError(
+            f"nothing listening at {host}:{port} ({exc.strerror or exc}); is a viewer running? "
+            "rerun --serve-web, or --rrd FILE"
+        ) from None
+
+
 def open_stream(app_id: str, rrd: str | None = None, spawn: bool = False, connect: str | None = None):
     """A recording that saves to rrd, spawns a viewer, or connects to one (URL)."""
+    if connect:
+        _check_listening(connect)
     rec = rr.RecordingStream(app_id.replace("/", "_"))
     try:
         if rrd:
@@ -157,6 +190,41 @@ def open_stream(app_id: str, rrd: str | None = None, spawn: bool = False, connec
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         raise RerunError(f"cannot open the Rerun output: {first} (--rrd FILE saves without a viewer)") from None
     return rec
+
+
+def replay(path, open_recording, rows: int = 4000, progress=None):
+    """Stream the MCAP log at path into the recording open_recording(log) makes, a block of samples
+    at a time (memory does not grow with the log's length); returns (log, the recording, samples replayed). The
+    recording is opened once the log's model is read, so a log that is no episode writes nothing;
+    rows: samples per block; progress(samples so far, log) after each."""
+    from wipmj import geometry, mcaplog, model
+
+    view = {}
+
+    def start(log):
+        xml = log.attachments.get("model.xml")
+        if xml is None:
+            raise mcaplog.LogError(
+                f"{path}: no model.xml attachment ahead of the messages (the 3D view needs the robot)"
+            )
+        try:
+            mj = model.load_model_from_string(xml.decode("utf-8"))
+        except (UnicodeDecodeError, model.ModelError) as exc:
+            raise mcaplog.LogError(f"{path}: the attached model.xml is damaged ({str(exc).splitlines()[0]})") from None
+        view["rec"], view["offsets"] = open_recording(log), geometry.wheel_offsets(mj)
+        log_static(view["rec"], geometry.robot_shapes(mj))
+
+    def emit(arrays, log):
+        if not view:
+            start(log)
+        log_series(view["rec"], arrays, view["offsets"])
+        if progress is not None:
+            progress(blocks.samples, log)
+
+    blocks = mcaplog.EpisodeBlocks(emit, rows)
+    log = mcaplog.read_log(path, topics=set(mcaplog.EPISODE_TOPICS), on_message=blocks)
+    blocks.finish(log)
+    return log, view["rec"], blocks.samples
 
 
 class RerunSink:

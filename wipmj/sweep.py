@@ -122,6 +122,27 @@ def run_chunk(task: dict) -> dict:
 MAX_RETRIES = 3  # fresh pools after a worker died, before the sweep gives up (finished chunks are kept)
 
 
+def _ask_identity(address: str, timeout: float) -> None:
+    """TimeoutError unless a Dask scheduler at address answers its identity request within timeout
+    (a listener that accepts and stays silent would hold Client(...) forever)."""
+    import asyncio
+
+    from distributed.comm import connect
+
+    async def ask():
+        comm = await connect(address, timeout=timeout)
+        try:
+            await comm.write({"op": "identity", "reply": True})
+            await comm.read()
+        finally:
+            comm.abort()
+
+    async def within():
+        await asyncio.wait_for(ask(), timeout)
+
+    asyncio.run(within())
+
+
 def make_executor(spec: str, jobs: int):
     """'local' -> a process pool of `jobs`; 'dask://HOST:PORT' -> that cluster's executor."""
     if spec == "local":
@@ -143,8 +164,15 @@ def make_executor(spec: str, jobs: int):
             timeout = math.nan
         if not 0 < timeout <= 3600:
             raise SweepError(f"WIPMJ_DASK_TIMEOUT_S = {raw!r}: expected seconds, > 0 and <= 3600")
+        address = "tcp://" + spec[len("dask://") :]
         try:
-            client = Client("tcp://" + spec[len("dask://") :], timeout=timeout)
+            _ask_identity(address, timeout)  # Client's own timeout covers the connect, not the answer
+            client = Client(address, timeout=timeout)
+        except TimeoutError:  # (an OSError: before it)
+            raise SweepError(
+                f"cannot reach the Dask scheduler at {spec}: no answer within {timeout:g} s "
+                "(something listens there but is no scheduler; WIPMJ_DASK_TIMEOUT_S sets the wait)"
+            ) from None
         except (OSError, ValueError) as exc:
             raise SweepError(f"cannot reach the Dask scheduler at {spec}: {exc}") from None
         return client.get_executor(), client
