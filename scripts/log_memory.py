@@ -39,7 +39,8 @@ with tempfile.TemporaryDirectory() as tmp:
                        check=True, capture_output=True)  # fmt: skip
         replay_mb, replay_s = measured([*WIPMJ, "replay", str(log), "--rrd", str(rrd), "-q"])
         inspect_mb, inspect_s = measured([*WIPMJ, "inspect", str(log), "-q"])
-        print(f"| {duration:g} s at 1 kHz | {log.stat().st_size / 2**20:.0f} MiB | {replay_mb:.0f} MB | {replay_s:.0f} s "
+        size_mib = log.stat().st_size / 2**20
+        print(f"| {duration:g} s at 1 kHz | {size_mib:.0f} MiB | {replay_mb:.0f} MB | {replay_s:.0f} s "
               f"| {inspect_mb:.0f} MB | {inspect_s:.0f} s |", flush=True)  # fmt: skip
         log.unlink()
         rrd.unlink()
