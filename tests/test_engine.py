@@ -7,8 +7,8 @@ import pytest
 
 from controllers.backstepping import AdaptiveBackstepping
 from controllers.base import Output
-from controllers.external import ExternalTorques
 from wipmj import catalog, engine, metrics, plants, scenario
+from wipmj.external import ExternalTorques
 from wipmj.runner import run_episode
 
 FIELDS = ("truth", "estimate", "reference", "tau_generalized", "tau_wheels", "saturated", "estimates", "lyapunov")

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from wipmj import compare, metrics
-from wipmj.runner import Episode
+from wipmj.episode import Episode
 
 DT = 0.01
 

@@ -13,7 +13,7 @@ __version__ = "0.2.0"
 _COMPILED_SOURCES = (
     "wipmj/engine.py", "wipmj/analytic.py", "wipmj/estimator.py", "wipmj/faults.py", "wipmj/mixer.py",
     "wipmj/model.py", "wipmj/rolling.py", "wipmj/sensors.py", "controllers/__init__.py", "controllers/base.py",
-    "controllers/backstepping.py", "controllers/external.py", "controllers/laws.py", "controllers/lqr.py",
+    "controllers/backstepping.py", "wipmj/external.py", "controllers/laws.py", "controllers/lqr.py",
     "controllers/reference.py", "controllers/speed_loop.py",
 )  # fmt: skip
 

@@ -19,7 +19,8 @@ import numpy as np
 from controllers.base import Output
 from controllers.reference import Reference
 from wipmj import assembly, batch, catalog, metrics, model, plants, scenario
-from wipmj.runner import ENGINES, MAX_KEPT_SAMPLES, Episode, run_episode
+from wipmj.episode import Episode
+from wipmj.runner import ENGINES, MAX_KEPT_SAMPLES, run_episode
 
 __all__ = [
     "CONTROLLERS",
@@ -86,13 +87,7 @@ def load_scenario(source: str | Path) -> scenario.Scenario:
     ValueError
         Unknown name, missing file, or a key or value the scenario schema does not accept.
     """
-    if isinstance(source, Path):
-        return scenario.load(str(source))
-    if not isinstance(source, str):
-        raise TypeError(f"source: expected a scenario name, a path or TOML text, got {type(source).__name__}")
-    if "\n" in source:
-        return scenario.parse(source, "<text>")
-    return scenario.load(source)
+    return scenario.from_source(source)
 
 
 def make_controller(controller: str | Any, robot: Robot | None = None, scenario_: scenario.Scenario | None = None):
@@ -229,14 +224,22 @@ def batch_run(
 def validate(suite: str = "paper", out: str | Path = "validate-out", robot: Robot | None = None, jobs: int = 2) -> dict:
     """Run a validation suite (as ``wipmj validate --suite SUITE --out OUT --force``) and return its report.
 
-    Writes report.json, report.md, figures and logs to `out` like the command line.
+    Writes report.json, report.md, figures and logs to `out` like the command line; ValueError for
+    an unknown suite or a model, scenario or controller it refuses.
     """
-    from wipmj.cli import main
+    from wipmj import output, study
+    from wipmj import validate as suites
 
-    args = ["validate", "--suite", suite, "--out", str(out), "--force", "--jobs", str(jobs), "--quiet"]
-    if robot is not None:
-        args += ["--model", str(robot.path)]
-    code = main(args)
-    if code == 2:
-        raise ValueError(f"validate: suite {suite!r} or its inputs were refused (see the message above)")
-    return json.loads((Path(out) / "report.json").read_text())
+    if suite != "claims" and suite not in suites.SUITES:
+        raise ValueError(f"suite {suite!r}: expected one of {', '.join(suites.SUITES)}, claims")
+    model_path = str(robot.path) if robot is not None else None
+    model.load_model(model_path)  # a model it cannot load fails before any work
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    with output.exclusive(out, "out"):
+        if suite == "claims":
+            study.claims(out, model_path=model_path, jobs=jobs, progress=None)
+        else:
+            study.forget_episodes(out)
+            study.validate(suite, out, model=model_path, jobs=jobs, progress=None)
+    return json.loads((out / "report.json").read_text())  # as the file has it (JSON types, NaN as null)

@@ -543,8 +543,11 @@ def run(
     progress=sys.stderr,
     engine: str = "auto",
     controller: str = CONTROLLER,
+    draw=None,
 ) -> dict:
-    """Run every episode, evaluate the claims, write the figures; returns the report dictionary."""
+    """Run every episode, evaluate the claims, and with draw(episodes, ctrl_for, figures directory)
+    -> {claim id: file name} (claim_plots.plot_all, which reads this module) write their figures;
+    returns the report dictionary."""
     from wipmj import catalog, model, plants, scenario
 
     check_model(model_path)
@@ -568,11 +571,11 @@ def run(
             params[plant] = plants.make_plant(plant, model_path, sc).params
         return catalog.make_controller(controller, params[plant], dict(overrides))
 
-    figures_dir = out_dir / "figures"
-    figures_dir.mkdir(parents=True, exist_ok=True)
-    from wipmj import claim_plots
-
-    figures = claim_plots.plot_all(episodes, ctrl_for, figures_dir)
+    figures = {}
+    if draw is not None:
+        figures_dir = out_dir / "figures"
+        figures_dir.mkdir(parents=True, exist_ok=True)
+        figures = draw(episodes, ctrl_for, figures_dir)
     rows = evaluate(episodes, ctrl_for, {k: f"figures/{v}" for k, v in figures.items()})
     if ids:
         rows = [r for r in rows if r["id"] in ids]

@@ -15,7 +15,7 @@ from pathlib import Path
 
 from wipmj import progress
 from wipmj.assembly import episode_sinks
-from wipmj.output import RerunError, atomic_path, check_replaceable, exclusive, write_json, write_text
+from wipmj.output import RerunError, atomic_path, check_replaceable, exclusive, write_json
 
 EXIT_OK, EXIT_CHECK_FAILED, EXIT_USAGE = 0, 1, 2
 PLOT_SAMPLES = 200_000  # --plot draws at most this many samples (every m-th step of a longer run)
@@ -245,7 +245,7 @@ def cmd_inspect(args) -> int:
 
 def cmd_claims(args) -> int:
     """validate --suite claims: the paper's claims, each on every plant (docs/claims.md)."""
-    from wipmj import claims
+    from wipmj import claims, study
 
     for case in args.case or []:
         if case not in claims.CLAIMS:
@@ -260,10 +260,11 @@ def cmd_claims(args) -> int:
     claims.check_controller(controllers[0], args.model)
     out, json_path = _report_dir(args, "--force to overwrite, or choose another --out")
     long_s = 3 * args.duration if args.duration else None
-    report = claims.run(
-        out, args.model, args.jobs, args.case, args.duration, long_s, engine=args.engine, controller=controllers[0]
-    )
-    return _write_report(out, json_path, report, claims.markdown(report), claims.table(report), "")
+    report = study.claims(
+        out, model_path=args.model, jobs=args.jobs, ids=args.case, duration_s=args.duration, long_s=long_s,
+        engine=args.engine, controller=controllers[0],
+    )  # fmt: skip
+    return _print_report(out, json_path, report, claims.table(report), "")
 
 
 def _report_dir(args, remedy: str) -> tuple[Path, Path | None]:
@@ -289,10 +290,8 @@ def _report_dir(args, remedy: str) -> tuple[Path, Path | None]:
     return out, json_path
 
 
-def _write_report(out: Path, json_path, report: dict, markdown: str, table: str, extra: str) -> int:
-    """report.json, report.md (and --json), the table on stdout; the exit code of the verdict."""
-    write_json(out / "report.json", report)
-    write_text(out / "report.md", markdown)
+def _print_report(out: Path, json_path, report: dict, table: str, extra: str) -> int:
+    """--json, the table on stdout (report.json and report.md are written by study); the exit code of the verdict."""
     if json_path:
         write_json(json_path, report)
     print(table)
@@ -301,8 +300,7 @@ def _write_report(out: Path, json_path, report: dict, markdown: str, table: str,
 
 
 def cmd_validate(args) -> int:
-    from wipmj import validate
-    from wipmj.plots import plot_episodes, plot_gaps
+    from wipmj import study, validate
 
     if args.suite == "claims":
         return cmd_claims(args)
@@ -320,22 +318,13 @@ def cmd_validate(args) -> int:
     out, json_path = _report_dir(
         args, "--force to overwrite, --resume to reuse its finished episodes, or choose another --out"
     )
-    if args.force and not args.resume and (out / "episodes").is_dir():
-        for old in (out / "episodes").glob("*.npz"):
-            old.unlink()
+    if args.force and not args.resume:
+        study.forget_episodes(out)
     try:
-        report = validate.run_suite(
-            args.suite,
-            out,
-            args.model,
-            args.jobs,
-            args.case,
-            args.log_rate,
-            args.duration,
-            resume=args.resume,
-            engine=args.engine,
-            controllers=args.controller,
-        )
+        report = study.validate(
+            args.suite, out, model=args.model, jobs=args.jobs, cases=args.case, log_rate=args.log_rate,
+            duration_s=args.duration, resume=args.resume, engine=args.engine, controllers=args.controller,
+        )  # fmt: skip
     except KeyboardInterrupt as exc:
         kept = len(list((out / "episodes").glob("*.npz")))
         print(
@@ -344,26 +333,10 @@ def cmd_validate(args) -> int:
             file=sys.stderr,
         )
         return _interrupted_exit(exc)
-    episodes = report.pop("_episodes")
-    figures = out / "figures"
-    figures.mkdir(exist_ok=True)
-    for case in report["cases"]:
-        eps = [(p, episodes.get(f"{case['name']}/{p}")) for p in ("mujoco", "full", "paper")]
-        eps = [(p, e) for p, e in eps if e is not None]
-        if eps:
-            name = case["name"].replace("/", "__") + ".png"
-            plot_episodes(
-                [e for _, e in eps],
-                [p for p, _ in eps],
-                figures / name,
-                title=f"{case['name']}: MuJoCo vs analytic plants",
-            )
-            case["figure"] = f"figures/{name}"
-    plot_gaps(report, out / "gaps.png")
     table = validate.table(report)
     side_by_side = validate.by_controller(report)
     table += f"\n\n{side_by_side}" if side_by_side else ""
-    return _write_report(out, json_path, report, validate.markdown(report), table, f"; logs in {out / 'logs'}")
+    return _print_report(out, json_path, report, table, f"; logs in {out / 'logs'}")
 
 
 def cmd_bench(args) -> int:

@@ -25,10 +25,10 @@ from numba import types
 
 from controllers import laws
 from controllers.backstepping import AdaptiveBackstepping
-from controllers.external import ExternalTorques
 from controllers.lqr import Lqr
 from controllers.speed_loop import SpeedLoop
 from wipmj import analytic, estimator, faults, mixer, rolling, sensors
+from wipmj.external import ExternalTorques
 from wipmj.sensors import SIZE as SENSOR_SIZE
 
 
@@ -229,7 +229,7 @@ def _block(
         al_ref[0] = fp[F_ALD]
         dec = int(st[S_DEC])
         if k % dec == 0:
-            if ip[I_CTRL] == CTRL_EXTERNAL:  # wheel torques set from outside (controllers/external.py)
+            if ip[I_CTRL] == CTRL_EXTERNAL:  # wheel torques set from outside (wipmj/external.py)
                 tau1, tau2 = mixer.to_generalized(R, D, st[S_EXT_L], st[S_EXT_R])
                 lyap = 0.0
             elif ip[I_CTRL] == CTRL_LQR:

@@ -27,8 +27,9 @@ from gymnasium import spaces
 from gymnasium.vector import AutoresetMode, VectorEnv
 
 import wipmj
-from controllers.external import ExternalTorques
 from wipmj import engine, plants
+from wipmj import scenario as scenarios
+from wipmj.external import ExternalTorques
 from wipmj.faults import Faults
 from wipmj.runner import _NO_EXTRAS, _record_buffers
 from wipmj.sensors import SensorModel
@@ -50,9 +51,7 @@ class WheeledPendulumEnv(gymnasium.Env):
         tilt_range_deg: float = 0.0,
         render_mode: str | None = None,
     ):
-        from wipmj import api
-
-        self.scenario = scenario if hasattr(scenario, "zeta0") else api.load_scenario(scenario)
+        self.scenario = scenario if hasattr(scenario, "zeta0") else scenarios.from_source(scenario)
         if plant not in plants.PLANTS:
             raise ValueError(f"plant {plant!r}: expected one of {', '.join(plants.PLANTS)}")
         if render_mode not in (None, "rgb_array"):

@@ -11,8 +11,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from wipmj.episode import Episode  # noqa: E402
 from wipmj.output import save_figure  # noqa: E402
-from wipmj.runner import Episode  # noqa: E402
 
 
 def plot_episodes(episodes: list[Episode], labels: list[str], path: str | Path, title: str = "") -> None:

@@ -318,3 +318,15 @@ def replace_duration(sc: Scenario, duration_s: float) -> Scenario:
     if parse(text, sc.source).duration_s != duration_s:  # the logged text must be the scenario as run
         raise ScenarioError(f"{sc.source}: cannot set duration_s in its text; write duration_s = ... at the top")
     return dataclasses.replace(sc, duration_s=duration_s, source_text=text)
+
+
+def from_source(source) -> Scenario:
+    """A scenario from a built-in name ("paper"), a .toml path (str or Path), or TOML text (anything
+    with a newline): api.load_scenario, and the Gymnasium env's scenario argument."""
+    if isinstance(source, Path):
+        return load(str(source))
+    if not isinstance(source, str):
+        raise TypeError(f"source: expected a scenario name, a path or TOML text, got {type(source).__name__}")
+    if "\n" in source:
+        return parse(source, "<text>")
+    return load(source)

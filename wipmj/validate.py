@@ -211,7 +211,7 @@ def save_episode(path: Path, ep, summary: dict, identity: dict | None = None) ->
 def load_episode(path: Path):
     """(episode, summary, identity) saved by save_episode, or None if the file is missing or damaged
     (identity None if it was saved without one)."""
-    from wipmj.runner import Episode
+    from wipmj.episode import Episode
 
     try:
         with np.load(path, allow_pickle=False) as z:

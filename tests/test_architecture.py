@@ -1,0 +1,115 @@
+"""The import direction docs/architecture.md draws: no cycle among the modules, controllers/ knows
+nothing of the testbench, and only the entry point imports the command line."""
+
+import ast
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+PACKAGES = ("wipmj", "controllers")
+
+
+def modules() -> dict[str, Path]:
+    found = {}
+    for package in PACKAGES:
+        for path in (ROOT / package).glob("*.py"):
+            found[package if path.stem == "__init__" else f"{package}.{path.stem}"] = path
+    return found
+
+
+def _type_checking_only(node) -> bool:
+    return isinstance(node, ast.If) and "TYPE_CHECKING" in ast.unparse(node.test)
+
+
+def imports(path: Path, known) -> set[str]:
+    """The modules of ours that path imports at run time, at module level or inside functions
+    (`from pkg import sub` is an import of pkg.sub; an `if TYPE_CHECKING:` block is none)."""
+    found = set()
+
+    def visit(node):
+        if _type_checking_only(node):
+            return
+        if isinstance(node, ast.Import):
+            found.update(a.name for a in node.names)
+        elif isinstance(node, ast.ImportFrom) and node.module and not node.level:
+            for a in node.names:
+                sub = f"{node.module}.{a.name}"
+                found.add(sub if sub in known else node.module)
+        for child in ast.iter_child_nodes(node):
+            visit(child)
+
+    visit(ast.parse(path.read_text()))
+    return {m for m in found if m in known}
+
+
+def graph() -> dict[str, set[str]]:
+    known = modules()
+    return {name: imports(path, known) - {name} for name, path in known.items()}
+
+
+def cycle(g: dict[str, set[str]]) -> list[str] | None:
+    """One import cycle of g (as a path back to its start), or None."""
+    state: dict[str, int] = {}  # 1: on the current path, 2: done
+    path: list[str] = []
+
+    def walk(v):
+        state[v] = 1
+        path.append(v)
+        for w in sorted(g[v]):
+            if state.get(w) == 1:
+                return path[path.index(w) :] + [w]
+            if w not in state and (found := walk(w)):
+                return found
+        state[v] = 2
+        path.pop()
+        return None
+
+    for v in sorted(g):
+        if v not in state and (found := walk(v)):
+            return found
+    return None
+
+
+def test_no_module_imports_another_that_imports_it_back():
+    assert cycle(graph()) is None, " -> ".join(cycle(graph()))
+
+
+def test_the_cycle_finder_finds_one():
+    # The check above could pass by finding nothing: an import of the loop from the mixer it calls
+    # (the kind of edge runner <-> metrics was) closes a cycle.
+    g = graph()
+    g["wipmj.mixer"] = g["wipmj.mixer"] | {"wipmj.runner"}
+    found = cycle(g)
+    assert found is not None and found[0] == found[-1] and {"wipmj.mixer", "wipmj.runner"} <= set(found)
+
+
+def test_controllers_import_nothing_of_the_testbench():
+    g = graph()
+    leaks = {m: sorted(d for d in deps if d.split(".")[0] != "controllers") for m, deps in g.items()}
+    assert {m: d for m, d in leaks.items() if m.startswith("controllers") and d} == {}
+
+
+@pytest.mark.parametrize("entry", ["wipmj.cli"])
+def test_only_the_entry_point_imports_the_command_line(entry):
+    assert sorted(m for m, deps in graph().items() if entry in deps) == ["wipmj.__main__"]
+
+
+def layers(g: dict[str, set[str]]) -> dict[int, list[str]]:
+    """Modules by layer: a module's layer is one more than the highest of what it imports."""
+    level: dict[str, int] = {}
+
+    def of(m):
+        if m not in level:
+            level[m] = 1 + max((of(d) for d in g[m]), default=-1)
+        return level[m]
+
+    out: dict[int, list[str]] = {}
+    for m in sorted(g):
+        out.setdefault(of(m), []).append(m)
+    return out
+
+
+if __name__ == "__main__":  # the layers drawn in docs/architecture.md: python -m tests.test_architecture
+    for layer, names in sorted(layers(graph()).items()):
+        print(f"{layer:2d}  {' '.join(n.removeprefix('wipmj.') for n in names)}")

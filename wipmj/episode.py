@@ -1,0 +1,44 @@
+"""The record of one episode: its time series and how it ended (made by runner.run_episode)."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+
+@dataclasses.dataclass
+class Episode:
+    """Time series of one episode (n samples, one per physics step, at the start of the step)."""
+
+    t: np.ndarray  # [s]
+    truth: np.ndarray  # (n, 6) zeta, zeta_dot
+    estimate: np.ndarray  # (n, 6)
+    reference: np.ndarray  # (n, 6) theta_d, theta_dot_d, theta_ddot_d, alpha_d, alpha_dot_d, alpha_ddot_d
+    tau_generalized: np.ndarray  # (n, 2) tau1 [N m], tau2 [N] as commanded
+    tau_wheels: np.ndarray  # (n, 2) tau_l, tau_r applied to the plant (after saturation and motor faults) [N m]
+    saturated: np.ndarray  # (n, 2) bool
+    estimates: np.ndarray  # (n, k) adaptation state
+    lyapunov: np.ndarray  # (n,)
+    sensors: np.ndarray  # (n, 14) sensor vector as the estimator saw it
+    normal_forces: np.ndarray  # (n, 2) [N], NaN on analytic plants
+    qpos: np.ndarray  # (n, 9) free joint (x, y, z, quat wxyz) and wheel angles (MuJoCo layout)
+    qvel: np.ndarray  # (n, 8) free joint (world linear, body angular) and wheel rates
+    estimate_names: tuple[str, ...]
+    status: str  # "ok", "fell", "diverged", "interrupted" (Ctrl-C) or "error" (the controller raised)
+    t_end_s: float  # when the episode stopped (duration, or the fall/divergence time)
+    plant: str
+    controller: str
+    scenario: str
+    error: str = ""  # why a controller's exception ended the episode (status "error")
+    steps: int = -1  # physics steps simulated (-1: as many as samples); the arrays may hold fewer
+    running: object = None  # metrics.Running: the summary taken in block by block as the episode ran
+
+    @property
+    def n(self) -> int:
+        """Samples in the arrays (every step, unless the caller kept fewer or none)."""
+        return len(self.t)
+
+    @property
+    def n_steps(self) -> int:
+        return self.n if self.steps < 0 else self.steps

@@ -1,0 +1,52 @@
+"""The validation studies as `wipmj validate` and api.validate run them: the episodes, then their
+figures and report files in the output directory. Arguments are checked by the callers."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+from wipmj.output import write_json, write_text
+
+
+def forget_episodes(out: Path) -> None:
+    """Remove the episodes an earlier run saved for --resume (what --force means)."""
+    for old in (Path(out) / "episodes").glob("*.npz"):
+        old.unlink()
+
+
+def validate(suite: str, out: Path, *, progress=sys.stderr, **options) -> dict:
+    """validate.run_suite(suite, out, **options), a figure per case, gaps.png, report.json and report.md."""
+    from wipmj import validate as suites
+    from wipmj.plots import plot_episodes, plot_gaps
+
+    report = suites.run_suite(suite, out, progress=progress, **options)
+    episodes = report.pop("_episodes")
+    figures = out / "figures"
+    figures.mkdir(exist_ok=True)
+    for case in report["cases"]:
+        eps = [(p, episodes.get(f"{case['name']}/{p}")) for p in ("mujoco", "full", "paper")]
+        eps = [(p, e) for p, e in eps if e is not None]
+        if eps:
+            name = case["name"].replace("/", "__") + ".png"
+            plot_episodes([e for _, e in eps], [p for p, _ in eps], figures / name,
+                          title=f"{case['name']}: MuJoCo vs analytic plants")  # fmt: skip
+            case["figure"] = f"figures/{name}"
+    plot_gaps(report, out / "gaps.png")
+    _write(out, report, suites.markdown(report))
+    return report
+
+
+def claims(out: Path, *, progress=sys.stderr, **options) -> dict:
+    """claims.run(out, **options) with its figures, report.json and report.md."""
+    from wipmj import claim_plots
+    from wipmj import claims as paper_claims
+
+    report = paper_claims.run(out, progress=progress, draw=claim_plots.plot_all, **options)
+    _write(out, report, paper_claims.markdown(report))
+    return report
+
+
+def _write(out: Path, report: dict, markdown: str) -> None:
+    write_json(out / "report.json", report)
+    write_text(out / "report.md", markdown)
