@@ -1,7 +1,7 @@
 """Controllers for the WIP testbench.  This package never imports MuJoCo."""
 
 from controllers.backstepping import LAWS, AdaptiveBackstepping, BacksteppingConfig
-from controllers.base import Controller, Output
+from controllers.base import Controller, LawController, Output
 from controllers.lqr import Lqr, LqrConfig
 from controllers.reference import RampHeading, Reference
 
@@ -10,6 +10,7 @@ __all__ = [
     "AdaptiveBackstepping",
     "BacksteppingConfig",
     "Controller",
+    "LawController",
     "Lqr",
     "LqrConfig",
     "Output",

@@ -1,12 +1,13 @@
 """Two engines, one behaviour: the compiled loop (wipmj.engine) reproduces the Python reference loop."""
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from controllers.backstepping import AdaptiveBackstepping
-from controllers.base import Output
+from controllers.base import LawController, Output
 from wipmj import catalog, engine, metrics, plants, scenario
 from wipmj.external import ExternalTorques
 from wipmj.runner import run_episode
@@ -178,3 +179,129 @@ def test_a_builtin_with_a_method_replaced_on_the_instance_or_inside_a_wrapper_is
     assert engine.supports(speed)
     speed.inner.__class__ = _softer(AdaptiveBackstepping)
     assert not engine.supports(speed)
+
+
+def _pi_law(p, x, x_dot, t, state, ref):
+    """PD on heading, PI on tilt: x[0] integrates the tilt error (frozen under saturation)."""
+    e, e_dot = state[0] - ref[0], state[3] - ref[1]
+    tilt = state[2] - ref[4]
+    x_dot[0] = tilt
+    tau1 = p[0] * (ref[2] - 9.0 * e - 6.0 * e_dot)
+    tau2 = p[1] * tilt + p[2] * state[5] + p[3] * x[0] + p[4] * ref[8]
+    return tau1, tau2, tilt * tilt + e * e
+
+
+class _PiLaw(LawController):
+    name, state_names, n_adaptive, freeze_on_saturation = "pi-law", ("tilt_integral",), 1, True
+    law = _pi_law
+
+    def __init__(self, params, gain=1.0):
+        m22g = params.m22 * params.g
+        self.p = np.array([params.m11_upright, 2.0 * m22g * gain, 0.3 * m22g, 0.5 * m22g, 0.0])
+
+    def initial_state(self):
+        return np.array([0.01])
+
+    def law_parameters(self):
+        return self.p
+
+
+def both_law(sc, plant_name, make=_PiLaw):
+    eps = []
+    for name in ("python", "compiled"):
+        plant = plants.make_plant(plant_name, None, sc)
+        eps.append(run_episode(plant, make(plant.params), sc, sinks=[_Recorder()], engine=name))
+    return eps
+
+
+def assert_identical(a, b):
+    assert (a.status, a.n) == (b.status, b.n)
+    for field in FIELDS + EXTRAS:
+        np.testing.assert_array_equal(getattr(a, field), getattr(b, field), err_msg=field)
+
+
+@pytest.mark.parametrize("plant_name", plants.PLANTS)
+def test_a_law_controller_is_bit_identical_on_both_engines(plant_name):
+    # The Python engine calls the law as Python, the compiled one through its compiled form.
+    a, b = both_law(scenario.replace_duration(scenario.load("paper"), 2.0), plant_name)
+    assert_identical(a, b)
+    assert a.status == "ok" and a.estimates[-1, 0] != 0.01  # its state was integrated
+    assert np.any(a.lyapunov > 0)
+
+
+@pytest.mark.parametrize("name", ["push", "rate-drop", "actuator-delay", "sensor-freeze", "motor-weak"])
+def test_a_law_controller_under_events_and_faults_is_bit_identical(name):
+    for plant_name in ("mujoco", "paper"):
+        assert_identical(*both_law(scenario.load(name), plant_name, lambda p: _PiLaw(p, gain=4.0)))
+
+
+def test_the_compiled_engine_runs_the_law_it_is_given():
+    # Two laws that differ in one sign give different episodes on the compiled engine: no law is
+    # taken for another (the loop is compiled once and handed each law's compiled form).
+    sc = scenario.replace_duration(scenario.load("paper"), 0.5)
+    p = plants.make_plant("paper", None, sc).params
+    runs = [run_episode(plants.make_plant("paper", None, sc), make(p), sc, engine="compiled")
+            for make in (_PiLaw, _FlippedHeading, _PiLaw)]  # fmt: skip
+    assert not np.array_equal(runs[0].truth[:, 0], runs[1].truth[:, 0])
+    assert np.array_equal(runs[0].truth, runs[2].truth)
+
+
+def _flipped_heading_law(p, x, x_dot, t, state, ref):  # _pi_law with tau1's sign flipped
+    e, e_dot = state[0] - ref[0], state[3] - ref[1]
+    tilt = state[2] - ref[4]
+    x_dot[0] = tilt
+    tau1 = -p[0] * (ref[2] - 9.0 * e - 6.0 * e_dot)
+    tau2 = p[1] * tilt + p[2] * state[5] + p[3] * x[0] + p[4] * ref[8]
+    return tau1, tau2, tilt * tilt + e * e
+
+
+class _FlippedHeading(_PiLaw):
+    law = _flipped_heading_law
+
+
+def test_a_law_controller_that_overrides_output_runs_its_own_code_on_python():
+    class OwnOutput(_PiLaw):
+        def output(self, t, zeta, zeta_dot, ref, x):
+            return super().output(t, zeta, zeta_dot, ref, x)
+
+    p = plants.make_plant("paper", None, scenario.load("paper")).params
+    assert engine.supports(_PiLaw(p)) and not engine.supports(OwnOutput(p))
+
+
+def _not_nopython(p, x, x_dot, t, state, ref):
+    return float(str(t)), 0.0, 0.0  # str() of a float: not in nopython mode
+
+
+class _Uncompilable(_PiLaw):
+    name = "uncompilable"
+    law = _not_nopython
+
+
+def test_a_law_that_does_not_compile_is_one_line_or_the_python_engine(capsys):
+    sc = scenario.replace_duration(scenario.load("paper"), 0.05)
+    p = plants.make_plant("paper", None, sc).params
+    with pytest.raises(engine.EngineError, match=r"controller 'uncompilable': its law does not compile \(.+\)"):
+        run_episode(plants.make_plant("paper", None, sc), _Uncompilable(p), sc, engine="compiled")
+    ep = run_episode(plants.make_plant("paper", None, sc), _Uncompilable(p), sc, engine="auto")
+    assert ep.status == "ok"
+    err = capsys.readouterr().err
+    assert "'uncompilable' has a law that does not compile" in err and "runs on the Python engine" in err
+
+
+def test_a_plugin_law_is_compiled_once_per_process_and_anew_when_edited(tmp_path):
+    # A plugin file is imported afresh for each episode: the same law maps to one compiled form;
+    # an edit (tau2's sign) is another law, compiled on its own.
+    from wipmj import plugins
+
+    example = Path(__file__).resolve().parent.parent / "examples" / "pd_compiled.py"
+    edited = tmp_path / "pd_edited.py"
+    edited.write_text(example.read_text().replace("tau2 = p[1] *", "tau2 = -p[1] *"))
+    p = plants.make_plant("paper", None, scenario.load("paper")).params
+    first, again = (plugins.load(f"{example}:PdCompiled", p) for _ in range(2))
+    other = plugins.load(f"{edited}:PdCompiled", p)
+    assert type(first) is not type(again)  # two imports of the file
+    assert engine.compile_law(first) is engine.compile_law(again)
+    assert engine.compile_law(other) is not engine.compile_law(first)
+    sc = scenario.replace_duration(scenario.load("paper"), 0.3)
+    runs = [run_episode(plants.make_plant("paper", None, sc), c, sc, engine="compiled") for c in (first, other)]
+    assert not np.array_equal(runs[0].tau_generalized[:, 1], runs[1].tau_generalized[:, 1])

@@ -25,6 +25,39 @@ def test_the_example_plugin_balances_the_paper_scenario(tmp_path):
     assert "runs on the Python engine" in r.stderr  # a plugin has no compiled form: said once
 
 
+def test_a_law_controller_plugin_runs_compiled_with_the_python_engines_result(tmp_path):
+    # examples/pd_compiled.py is pd_balancer.py as a LawController: the same numbers, now compiled.
+    summaries = {}
+    for spec, engine in (("examples/pd_compiled.py:PdCompiled", "compiled"),
+                         ("examples/pd_compiled.py:PdCompiled", "python"),
+                         ("examples/pd_balancer.py:PdBalancer", "python")):  # fmt: skip
+        out = tmp_path / f"{engine}{len(summaries)}.json"
+        r = wipmj("run", "paper", "--controller", spec, "--engine", engine, "--duration", "5", "--json", str(out))
+        assert r.returncode == 0, r.stderr
+        summaries[(spec, engine)] = json.loads(out.read_text())
+    compiled, python, plain = summaries.values()
+    for key in ("t_converge_s", "max_abs_tilt_deg", "peak_wheel_torque_nm", "final_distance_m"):
+        assert compiled[key] == python[key] == plain[key], key
+
+
+def test_a_law_that_does_not_compile_is_one_line_and_exit_2_under_engine_compiled(tmp_path):
+    plugin = tmp_path / "bad_law.py"
+    plugin.write_text(
+        "import numpy as np\nfrom wipmj.api import LawController\n"
+        "def helper(v):\n    return v\n"
+        "def law(p, x, x_dot, t, state, ref):\n    return helper(1.0), 0.0, 0.0\n"
+        "class Bad(LawController):\n    name, state_names, n_adaptive, freeze_on_saturation = 'bad', (), 0, False\n"
+        "    law = law\n    def __init__(self, params, config):\n        pass\n"
+        "    def initial_state(self):\n        return np.zeros(0)\n"
+    )
+    r = wipmj("run", "paper", "--controller", f"{plugin}:Bad", "--engine", "compiled", "--duration", "0.1")
+    assert r.returncode == 2 and r.stderr.count("\n") == 1, r.stderr
+    assert "controller 'bad': its law does not compile (Untyped global name 'helper'" in r.stderr
+    r = wipmj("run", "paper", "--controller", f"{plugin}:Bad", "--duration", "0.1")  # auto: Python, with why
+    assert "'bad' has a law that does not compile" in r.stderr and "runs on the Python engine" in r.stderr
+    assert "Traceback" not in r.stderr
+
+
 @pytest.mark.parametrize(
     "spec, message",
     [

@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from controllers.base import Output
+from controllers.base import LawController, Output
 from controllers.reference import Reference
 from wipmj import assembly, batch, catalog, metrics, model, plants, scenario
 from wipmj.episode import Episode
@@ -25,6 +25,7 @@ from wipmj.runner import ENGINES, MAX_KEPT_SAMPLES, run_episode
 __all__ = [
     "CONTROLLERS",
     "ENGINES",
+    "LawController",
     "Output",
     "PLANTS",
     "Reference",

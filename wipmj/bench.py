@@ -31,12 +31,20 @@ def _raw(mj: mujoco.MjModel, steps: int) -> float:
     return steps / (time.perf_counter() - t0)
 
 
+# Users' controllers, loaded as a user's are (FILE.py:NAME): the PD balancer as a LawController (its
+# law compiled into the loop) and as a plain protocol object (the Python engine). In a source tree.
+EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
+PLUGIN_COMPILED = f"{EXAMPLES / 'pd_compiled.py'}:PdCompiled"
+PLUGIN_PYTHON = f"{EXAMPLES / 'pd_balancer.py'}:PdBalancer"
+
+
 def _episode(
-    plant_name: str, seconds: float, mcap: Path | None = None, log_rate: float | None = None, engine: str = "auto"
-):
-    """(steps/s, episode, plant) of one paper-scenario episode of the paper's law."""
+    plant_name: str, seconds: float, mcap: Path | None = None, log_rate: float | None = None, engine: str = "auto",
+    controller: str = "backstepping",
+):  # fmt: skip
+    """(steps/s, episode, plant) of one paper-scenario episode of the paper's law (or `controller`)."""
     sc = scenario.replace_duration(scenario.load("paper"), seconds)
-    plant, ctrl = assembly.build(plant_name, None, "backstepping", sc)
+    plant, ctrl = assembly.build(plant_name, None, controller, sc)
     sinks = assembly.episode_sinks(None, plant, ctrl, sc, mcap_path=mcap, log_rate=log_rate) if mcap else []
     t0 = time.perf_counter()
     ep = run_episode(plant, ctrl, sc, sinks=sinks, engine=engine)
@@ -117,10 +125,13 @@ def run(repeats: int = 3, seconds: float = 20.0, n_batch: int = 32, nthread: int
     """All throughput figures and their ratios (JSON-ready)."""
     mj = model.load_model()
     keys = ("raw", "closed", "replay", "python", "logged", "logged100", "analytic", "batch1", "batch", "batch_replay",
-            "vector_env")  # fmt: skip
+            "vector_env", "plugin_compiled", "plugin_python")  # fmt: skip
     runs: dict[str, list[float]] = {k: [] for k in keys}
+    plugins = EXAMPLES.is_dir()
     _episode("mujoco", 0.1)  # load the compiled engine before timing anything
     _episode("full", 0.1)
+    if plugins:
+        _episode("mujoco", 0.1, controller=PLUGIN_COMPILED)  # and compile the plugin's law
     batch_s = 10.0
     with tempfile.TemporaryDirectory() as tmp:
         for _ in range(repeats):
@@ -136,7 +147,10 @@ def run(repeats: int = 3, seconds: float = 20.0, n_batch: int = 32, nthread: int
             runs["batch"].append(_batch(n_batch, batch_s, nthread))
             runs["batch_replay"].append(_batch(n_batch, batch_s, nthread, replay=True))
             runs["vector_env"].append(_vector_env(threads=nthread))
-    med = {k: statistics.median(v) for k, v in runs.items()}
+            if plugins:
+                runs["plugin_compiled"].append(_episode("mujoco", seconds, controller=PLUGIN_COMPILED)[0])
+                runs["plugin_python"].append(_episode("mujoco", seconds, controller=PLUGIN_PYTHON)[0])
+    med = {k: statistics.median(v) if v else float("nan") for k, v in runs.items()}
     return {
         "raw_steps_per_s": med["raw"],
         "closed_loop_steps_per_s": med["closed"],
@@ -163,6 +177,13 @@ def run(repeats: int = 3, seconds: float = 20.0, n_batch: int = 32, nthread: int
         "logged_100hz_vs_unlogged": med["logged100"] / med["closed"],
         "logged_ratio": med["logged"] / med["raw"],
         "logged_100hz_ratio": med["logged100"] / med["raw"],
+        # A user's controller against the built-in paper law, both compiled (the plugin: a LawController,
+        # examples/pd_compiled.py), and a plain protocol plugin on the Python engine (examples/pd_balancer.py).
+        # NaN outside a source tree (no examples/).
+        "plugin_compiled_steps_per_s": med["plugin_compiled"],
+        "plugin_python_steps_per_s": med["plugin_python"],
+        "plugin_compiled_vs_builtin": med["plugin_compiled"] / med["closed"],
+        "plugin_python_vs_builtin": med["plugin_python"] / med["closed"],
         "settings": {
             "repeats": repeats,
             "episode_s": seconds,

@@ -25,6 +25,7 @@ from numba import types
 
 from controllers import laws
 from controllers.backstepping import AdaptiveBackstepping
+from controllers.base import LawController
 from controllers.lqr import Lqr
 from controllers.speed_loop import SpeedLoop
 from wipmj import analytic, estimator, faults, mixer, rolling, sensors
@@ -66,13 +67,52 @@ N_IP = 40
 (F_GB, F_GN, F_PB, F_PN, F_EN) = range(37, 42)
 N_FP = 42
 PLANT_MUJOCO, PLANT_FULL, PLANT_PAPER = 0, 1, 2
-CTRL_BACKSTEPPING, CTRL_LQR, CTRL_EXTERNAL = 0, 1, 2
+CTRL_BACKSTEPPING, CTRL_LQR, CTRL_EXTERNAL, CTRL_LAW = 0, 1, 2, 3
 LAW_CODES = {"paper": 0, "weighted": 1, "full": 2}
 # Loop state between blocks (st).
 (S_YAW_PREV, S_TURNS, S_S, S_V, S_EST_YAW, S_EST_TURNS, S_OFF_PHI, S_OFF_ALPHA, S_EST_INIT, S_TAU1, S_TAU2) = range(11)
 (S_WL, S_WR, S_SATL, S_SATR, S_LYAP, S_DEC, S_STEPDT, S_STEPS, S_HELD, S_FX0, S_FY0, S_FX1, S_FY1) = range(11, 24)
 (S_FORCE, S_LAT, S_QCOUNT, S_QHEAD, S_EXT_L, S_EXT_R) = range(24, 30)
 N_ST = 30
+
+
+# A LawController's law, compiled (controllers/base.py): the loop calls it through a function pointer
+# of this one type, so the loop is compiled once for every such law (and once with law_fn None, the
+# branch pruned, for the built-ins: typing a function pointer argument costs ~10 us per call).
+LAW_SIGNATURE = types.UniTuple(types.float64, 3)(
+    types.float64[::1], types.float64[::1], types.float64[::1], types.float64, types.float64[::1], types.float64[::1]
+)
+
+
+_compiled_laws: dict = {}  # _law_key -> compiled form: compiled once per process, never cached on disk
+
+
+def _law_key(law):
+    """What a law's compiled form depends on: its code and file, and the numbers and strings it reads
+    from its module. A plugin file is imported afresh for each episode, so the function object is new
+    each time while this stays the same (and changes with an edit of the law)."""
+    scope = law.__globals__
+    constants = tuple(
+        (name, repr(scope[name])) for name in law.__code__.co_names
+        if isinstance(scope.get(name), (bool, int, float, str))
+    )  # fmt: skip
+    return law.__code__, law.__code__.co_filename, constants
+
+
+def compile_law(controller):
+    """The compiled form of a LawController's law; EngineError naming the controller and numba's first
+    line if it does not compile in nopython mode with LAW_SIGNATURE."""
+    law = type(controller).law
+    key = _law_key(law)
+    if key not in _compiled_laws:
+        try:
+            _compiled_laws[key] = numba.cfunc(LAW_SIGNATURE)(law)
+        except Exception as exc:  # noqa: BLE001 - numba raises TypingError, UnsupportedError, NotImplementedError ...
+            lines = [line.strip() for line in str(exc).splitlines() if line.strip()]
+            said = [line for line in lines if not line.startswith("Failed in ")]  # past numba's pipeline header
+            first = (said or lines or [type(exc).__name__])[0]
+            raise EngineError(f"controller {controller.name!r}: its law does not compile ({first})") from None
+    return _compiled_laws[key]
 
 
 # What the compiled loop does in a controller's place: a controller that brings its own runs on Python.
@@ -85,8 +125,14 @@ def _exactly(controller, types: tuple) -> bool:
 
 
 def supports(controller) -> bool:
-    """True only for the built-in controllers whose law the compiled loop implements: a subclass, a
-    wrapper or a lookalike may change any of it, so it runs its own code on the Python engine."""
+    """True for the built-in controllers whose law the compiled loop implements (exactly: a subclass,
+    a wrapper or a lookalike may change any of it, so it runs its own code on the Python engine),
+    and for a LawController that keeps LawController's output and project (the loop runs its law)."""
+    if isinstance(controller, LawController):
+        return callable(type(controller).law) and all(
+            getattr(type(controller), name) is getattr(LawController, name) and name not in vars(controller)
+            for name in ("output", "project")
+        )
     if type(controller) is SpeedLoop:
         return _exactly(controller, (SpeedLoop,)) and _exactly(controller.inner, (AdaptiveBackstepping,))
     return _exactly(controller, (AdaptiveBackstepping, Lqr, ExternalTorques))
@@ -132,7 +178,7 @@ def _time_view(data: mujoco.MjData) -> np.ndarray:
 def _block(
     k0, k1, ip, fp, st, x, gains, x0, floor, inertia, true_state, lqr_k, lqr_p, y, held, normals, queue,
     buf, extra, madr, dadr, qpos, qvel, ctrl, sd, cols, xfrc, body_mass, body_inertia, cfrc, sim_time,
-    ax, axy, prm, prm_after,
+    ax, axy, prm, prm_after, law_fn, law_p, law_x_dot, law_state, law_ref,
 ):  # fmt: skip
     """Steps k0 .. k1-1; returns (status, stop): status 0 running/ok, 1 diverged, 2 fell (stop = that step)."""
     dt, R, D = fp[F_DT], fp[F_R], fp[F_D]
@@ -232,6 +278,16 @@ def _block(
             if ip[I_CTRL] == CTRL_EXTERNAL:  # wheel torques set from outside (wipmj/external.py)
                 tau1, tau2 = mixer.to_generalized(R, D, st[S_EXT_L], st[S_EXT_R])
                 lyap = 0.0
+            elif ip[I_CTRL] == CTRL_LAW and law_fn is not None:  # LawController.output's arguments, then its law
+                law_state[0], law_state[1], law_state[2] = th_hat, s_hat, a_hat
+                law_state[3], law_state[4], law_state[5] = om_hat, v_hat, ad_hat
+                for j in range(4):
+                    law_ref[j], law_ref[4 + j] = th_ref[j], al_ref[j]
+                law_ref[8] = fp[F_VD]
+                law_x_dot[:] = 0.0
+                tau1, tau2, lyap = law_fn(law_p, x, law_x_dot, t, law_state, law_ref)
+                for j in range(k_state):
+                    x_dot[j] = law_x_dot[j]
             elif ip[I_CTRL] == CTRL_LQR:
                 tau1, tau2, lyap = _lqr_law(
                     lqr_k, lqr_p, fp[F_LQR_M11], fp[F_KP], fp[F_KD], th_hat, om_hat, v_hat, a_hat, ad_hat,
@@ -415,13 +471,19 @@ class Compiled:
         ip[I_BASE_DEC] = decimation
         st[S_DEC], st[S_STEPDT] = decimation, decimation * plant.dt
         ip[I_RECORD_EVERY] = record_every
-        self.x = controller.initial_state()
+        self.x = np.ascontiguousarray(controller.initial_state(), dtype=np.float64)
         ip[I_KSTATE] = len(self.x)
         inner = controller.inner if isinstance(controller, SpeedLoop) else controller
         self.lqr_k, self.lqr_p = np.zeros(3), np.zeros((3, 3))
         self.gains = self.x0 = self.floor = self.true_state = np.zeros(1)
         self.inertia = np.zeros(0, np.int64)
-        if isinstance(inner, ExternalTorques):
+        self.law = (None, np.zeros(0), np.zeros(0), np.zeros(6), np.zeros(9))  # law, p, x_dot, state, ref
+        if isinstance(inner, LawController):
+            ip[I_CTRL] = CTRL_LAW
+            ip[I_NADAPT], ip[I_FREEZE] = controller.n_adaptive, controller.freeze_on_saturation
+            p_law = np.ascontiguousarray(controller.law_parameters(), dtype=np.float64)
+            self.law = (compile_law(controller), p_law, np.zeros(len(self.x)), np.zeros(6), np.zeros(9))
+        elif isinstance(inner, ExternalTorques):
             ip[I_CTRL] = CTRL_EXTERNAL
         elif isinstance(inner, Lqr):
             ip[I_CTRL] = CTRL_LQR
@@ -519,7 +581,7 @@ class Compiled:
         return _block(
             k0, k1, self.ip, self.fp, self.st, self.x, self.gains, self.x0, self.floor, self.inertia,
             self.true_state, self.lqr_k, self.lqr_p, self.y, self.held, normals, self.queue, buf, extra,
-            *self.mj, *self.analytic,
+            *self.mj, *self.analytic, *self.law,
         )  # fmt: skip
 
 

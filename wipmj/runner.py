@@ -16,6 +16,7 @@ import threading
 
 import numpy as np
 
+from controllers.base import LawController
 from wipmj.episode import Episode
 from wipmj.estimator import Estimator
 from wipmj.faults import Faults
@@ -119,22 +120,32 @@ def _choose_engine(controller, engine: str) -> str:
         return engine
     from wipmj import engine as compiled_engine
 
-    if compiled_engine.supports(controller):
-        return "compiled"
-    if engine == "compiled":
-        raise compiled_engine.EngineError(f"controller {controller.name!r} cannot run compiled; use --engine python")
-    _note_python_engine(controller.name)
-    return "python"
+    if not compiled_engine.supports(controller):
+        if engine == "compiled":
+            raise compiled_engine.EngineError(
+                f"controller {controller.name!r} cannot run compiled; use --engine python"
+            )
+        _note_python_engine(controller.name, "has no compiled form")
+        return "python"
+    if isinstance(controller, LawController):
+        try:
+            compiled_engine.compile_law(controller)
+        except compiled_engine.EngineError as exc:
+            if engine == "compiled":
+                raise
+            _note_python_engine(controller.name, f"has a law that does not compile ({str(exc).split('(', 1)[-1]}")
+            return "python"
+    return "compiled"
 
 
 _noted: set[str] = set()
 
 
-def _note_python_engine(name: str) -> None:
+def _note_python_engine(name: str, why: str) -> None:
     """One line on stderr, once per controller and process, when auto falls back to the Python loop."""
     if name not in _noted:
         _noted.add(name)
-        sys.stderr.write(f"wipmj: controller {name!r} has no compiled form; it runs on the Python engine\n")
+        sys.stderr.write(f"wipmj: controller {name!r} {why}; it runs on the Python engine\n")
 
 
 _LAYOUT = (("truth", 6), ("estimate", 6), ("reference", 6), ("tau_generalized", 2), ("tau_wheels", 2),
