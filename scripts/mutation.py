@@ -38,7 +38,7 @@ MODULES = {
     "wipmj/validate.py": ["test_criteria.py", "test_validate.py", "test_metrics.py"],
     "wipmj/sweep.py": ["test_sweep.py"],
     "wipmj/protowire.py": ["test_protowire.py", "test_viewer_schemas.py", "test_logging.py"],
-    "wipmj/mcaplog.py": ["test_logging.py", "test_viewer_schemas.py", "test_disk_full.py"],
+    "wipmj/mcaplog.py": ["test_logging.py", "test_hostile_logs.py", "test_viewer_schemas.py", "test_disk_full.py"],
     "wipmj/sensors.py": ["test_sensors.py", "test_faults.py", "test_runner_memory.py"],
     "wipmj/faults.py": ["test_sensors.py", "test_rates.py", "test_faults.py", "test_runner_memory.py"],
     "wipmj/analytic.py": ["test_analytic.py", "test_model.py", "test_controllers.py", "test_closed_loop.py"],
