@@ -150,7 +150,10 @@ def run(repeats: int = 3, seconds: float = 20.0, n_batch: int = 32, nthread: int
             if plugins:
                 runs["plugin_compiled"].append(_episode("mujoco", seconds, controller=PLUGIN_COMPILED)[0])
                 runs["plugin_python"].append(_episode("mujoco", seconds, controller=PLUGIN_PYTHON)[0])
-    med = {k: statistics.median(v) if v else float("nan") for k, v in runs.items()}
+    med = {k: statistics.median(v) for k, v in runs.items() if v}
+    plugin = {}
+    if plugins:  # (outside a source tree these keys are null)
+        plugin = {"compiled": med["plugin_compiled"], "python": med["plugin_python"]}
     return {
         "raw_steps_per_s": med["raw"],
         "closed_loop_steps_per_s": med["closed"],
@@ -179,11 +182,11 @@ def run(repeats: int = 3, seconds: float = 20.0, n_batch: int = 32, nthread: int
         "logged_100hz_ratio": med["logged100"] / med["raw"],
         # A user's controller against the built-in paper law, both compiled (the plugin: a LawController,
         # examples/pd_compiled.py), and a plain protocol plugin on the Python engine (examples/pd_balancer.py).
-        # NaN outside a source tree (no examples/).
-        "plugin_compiled_steps_per_s": med["plugin_compiled"],
-        "plugin_python_steps_per_s": med["plugin_python"],
-        "plugin_compiled_vs_builtin": med["plugin_compiled"] / med["closed"],
-        "plugin_python_vs_builtin": med["plugin_python"] / med["closed"],
+        # null outside a source tree (no examples/).
+        "plugin_compiled_steps_per_s": plugin.get("compiled"),
+        "plugin_python_steps_per_s": plugin.get("python"),
+        "plugin_compiled_vs_builtin": plugin["compiled"] / med["closed"] if plugin else None,
+        "plugin_python_vs_builtin": plugin["python"] / med["closed"] if plugin else None,
         "settings": {
             "repeats": repeats,
             "episode_s": seconds,
