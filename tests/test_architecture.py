@@ -113,3 +113,9 @@ def layers(g: dict[str, set[str]]) -> dict[int, list[str]]:
 if __name__ == "__main__":  # the layers drawn in docs/architecture.md: python -m tests.test_architecture
     for layer, names in sorted(layers(graph()).items()):
         print(f"{layer:2d}  {' '.join(n.removeprefix('wipmj.') for n in names)}")
+
+
+def test_the_layers_in_architecture_md_are_the_codes():
+    drawn = (ROOT / "docs" / "architecture.md").read_text()
+    for layer, names in layers(graph()).items():
+        assert f"{layer:2d}  {' '.join(n.removeprefix('wipmj.') for n in names)}\n" in drawn, layer

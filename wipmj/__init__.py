@@ -12,9 +12,9 @@ __version__ = "0.2.0"
 # functions and constants are compiled into it (tests/test_engine.py checks the list is complete).
 _COMPILED_SOURCES = (
     "wipmj/engine.py", "wipmj/analytic.py", "wipmj/estimator.py", "wipmj/faults.py", "wipmj/mixer.py",
-    "wipmj/model.py", "wipmj/rolling.py", "wipmj/sensors.py", "controllers/__init__.py", "controllers/base.py",
-    "controllers/backstepping.py", "wipmj/external.py", "controllers/laws.py", "controllers/lqr.py",
-    "controllers/reference.py", "controllers/speed_loop.py",
+    "wipmj/model.py", "wipmj/rolling.py", "wipmj/sensors.py", "wipmj/timeline.py", "controllers/__init__.py",
+    "controllers/base.py", "controllers/backstepping.py", "wipmj/external.py", "controllers/laws.py",
+    "controllers/lqr.py", "controllers/reference.py", "controllers/speed_loop.py",
 )  # fmt: skip
 
 

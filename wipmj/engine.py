@@ -28,7 +28,7 @@ from controllers.backstepping import AdaptiveBackstepping
 from controllers.base import LawController
 from controllers.lqr import Lqr
 from controllers.speed_loop import SpeedLoop
-from wipmj import analytic, estimator, faults, mixer, rolling, sensors
+from wipmj import analytic, estimator, faults, mixer, rolling, sensors, timeline
 from wipmj.external import ExternalTorques
 from wipmj.sensors import SIZE as SENSOR_SIZE
 
@@ -200,14 +200,13 @@ def _block(
                 for j in range(3):
                     body_inertia[b, j] *= fp[F_PAY]
         for which in range(2):
-            k_on = ip[I_KPUSH_ON] if which == 0 else ip[I_KKICK_ON]
-            k_off = ip[I_KPUSH_OFF] if which == 0 else ip[I_KKICK_OFF]
-            kk = k
-            if which == 0 and ip[I_KPUSH_PERIOD] > 0 and k >= k_on >= 0:  # a push repeated every period
-                kk = k_on + (k - k_on) % ip[I_KPUSH_PERIOD]
-            if kk != k_on and kk != k_off:
+            if which == 0:
+                edge = timeline.pulse(k, ip[I_KPUSH_ON], ip[I_KPUSH_OFF], ip[I_KPUSH_PERIOD])
+            else:
+                edge = timeline.pulse(k, ip[I_KKICK_ON], ip[I_KKICK_OFF], 0)
+            if edge == 0:
                 continue
-            force = (fp[F_PUSH_F] if which == 0 else fp[F_KICK_F]) if kk == k_on else 0.0
+            force = (fp[F_PUSH_F] if which == 0 else fp[F_KICK_F]) if edge > 0 else 0.0
             lateral = which == 1 and ip[I_KICK_LAT] == 1
             if plant == PLANT_MUJOCO:
                 heading = (st[S_YAW_PREV] + st[S_TURNS]) + (math.pi / 2 if lateral else 0.0)
@@ -454,7 +453,9 @@ def _announce_compilation() -> None:
 class Compiled:
     """One episode's settings and state for the compiled loop (built by runner.run_episode)."""
 
-    def __init__(self, plant, controller, scenario, mixer_params, decimation, record_every, sensor_model, fault_set):
+    def __init__(
+        self, plant, controller, scenario, mixer_params, decimation, record_every, sensor_model, fault_set, events
+    ):
         from wipmj import plants
 
         _announce_compilation()
@@ -506,20 +507,15 @@ class Compiled:
                 ip[I_SPEED] = 1
                 c = controller.config
                 fp[F_KV], fp[F_WF], fp[F_AMAX] = c.k_v, c.w_f, c.alpha_max
-        # Events and faults.
-        dt = plant.dt
-        ip[I_KPAY] = ip[I_KPUSH_ON] = ip[I_KPUSH_OFF] = ip[I_KKICK_ON] = ip[I_KKICK_OFF] = -1
+        # Events (their steps from the timeline, as the Python loop has them) and faults.
+        ip[I_KPAY], ip[I_KPUSH_ON], ip[I_KPUSH_OFF] = events.payload, events.push_on, events.push_off
+        ip[I_KPUSH_PERIOD], ip[I_KKICK_ON], ip[I_KKICK_OFF] = events.push_period, events.kick_on, events.kick_off
         if scenario.payload:
-            ip[I_KPAY], fp[F_PAY] = int(round(scenario.payload["t_s"] / dt)), scenario.payload["mass_factor"]
+            fp[F_PAY] = scenario.payload["mass_factor"]
         if scenario.push:
-            ip[I_KPUSH_ON] = int(round(scenario.push["t_s"] / dt))
-            ip[I_KPUSH_OFF] = ip[I_KPUSH_ON] + max(1, int(round(scenario.push["duration_s"] / dt)))
             fp[F_PUSH_F] = scenario.push["force_n"]
-            ip[I_KPUSH_PERIOD] = int(round(scenario.push["period_s"] / dt))
         f = fault_set
         if f.kick:
-            ip[I_KKICK_ON] = int(round(f.kick["t_s"] / dt))
-            ip[I_KKICK_OFF] = ip[I_KKICK_ON] + max(1, int(round(f.kick["duration_s"] / dt)))
             fp[F_KICK_F], ip[I_KICK_LAT] = f.kick["force_n"], f.kick["lateral"]
         if f.sensor:
             ip[I_SENS_MODE] = 2 if f.sensor["mode"] == "zero" else 1

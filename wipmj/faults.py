@@ -97,15 +97,3 @@ class Faults:
         if m and t >= m["t_s"]:
             return motor_output(m["wheel"] == "left", m["torque_factor"], tau_l, tau_r)
         return tau_l, tau_r
-
-    def forces(self, k: int, plant) -> None:
-        """Start and end the kick."""
-        kick = self.kick
-        if not kick:
-            return
-        k_on = int(round(kick["t_s"] / self.dt))
-        k_off = k_on + max(1, int(round(kick["duration_s"] / self.dt)))
-        if k == k_on:
-            plant.push(kick["force_n"], lateral=kick["lateral"])
-        elif k == k_off:
-            plant.push(0.0, lateral=kick["lateral"])

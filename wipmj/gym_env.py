@@ -33,6 +33,7 @@ from wipmj.external import ExternalTorques
 from wipmj.faults import Faults
 from wipmj.runner import _NO_EXTRAS, _record_buffers
 from wipmj.sensors import SensorModel
+from wipmj.timeline import build as build_timeline
 
 ENV_ID = "wipmj/WheeledPendulum-v0"
 OBS_SIZE = 12
@@ -66,7 +67,7 @@ class WheeledPendulumEnv(gymnasium.Env):
             raise ValueError(f"control_rate_hz {control_rate_hz!r}: expected a rate in (0, {1.0 / self.dt:g}] Hz")
         self.frame_skip = max(1, int(round(1.0 / (control_rate_hz * self.dt))))
         self.tilt_range = math.radians(tilt_range_deg)
-        self.n_steps = int(round(self.scenario.duration_s / self.dt))
+        self.n_steps = build_timeline(self.scenario, self.dt).steps
         limit = np.float32(self.tau_max)
         self.action_space = spaces.Box(-limit, limit, (2,), np.float32)
         self.observation_space = spaces.Box(-np.inf, np.inf, (OBS_SIZE,), np.float32)
@@ -90,8 +91,9 @@ class WheeledPendulumEnv(gymnasium.Env):
         p = self.plant.params
         ctrl = ExternalTorques(p.R, p.D)
         self.comp = engine.Compiled(
-            self.plant, ctrl, sc, (p.R, p.D, p.tau_max), 1, 0, SensorModel(sc.sensors), Faults(sc.faults, self.dt)
-        )
+            self.plant, ctrl, sc, (p.R, p.D, p.tau_max), 1, 0, SensorModel(sc.sensors), Faults(sc.faults, self.dt),
+            build_timeline(sc, self.dt),
+        )  # fmt: skip
         self.k = 0
         self._set_torques(0.0, 0.0)
         self._advance(1)  # read the sensors once (at zero torque) for the first observation

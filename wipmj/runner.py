@@ -25,6 +25,8 @@ from wipmj.plants import MujocoPlant, Plant
 from wipmj.scenario import Scenario, reference_trajectory
 from wipmj.sensors import SIZE as SENSOR_SIZE
 from wipmj.sensors import SensorModel
+from wipmj.timeline import build as build_timeline
+from wipmj.timeline import pulse
 
 # The signal that interrupted the last episode of this process (SIGINT or SIGTERM; None: none did).
 interrupt_signal: int | None = None
@@ -87,7 +89,8 @@ def run_episode(
     engine = _choose_engine(controller, engine)
     p = plant.params
     dt = plant.dt
-    n = int(round(scenario.duration_s / dt))
+    timeline = build_timeline(scenario, dt)
+    n = timeline.steps
     rate = scenario.run["control_rate_hz"]
     decimation = max(1, int(round(1.0 / (rate * dt)))) if rate else 1
     faults = Faults(scenario.faults, dt)
@@ -104,7 +107,7 @@ def run_episode(
     interrupted = _catch_sigint()
     try:
         status, stop, flushed, x, error = run(
-            plant, controller, scenario, p, n, decimation, record_every, sensor_model, faults,
+            plant, controller, scenario, timeline, p, decimation, record_every, sensor_model, faults,
             buf, extra_buf, collect, block, progress, interrupted,
         )  # fmt: skip
     finally:
@@ -175,8 +178,8 @@ def _views(buf: np.ndarray, extra_buf: np.ndarray, k_state: int) -> dict:
 
 
 def _run_python(
-    plant, controller, scenario, p, n, base_decimation, record_every, sensor_model, faults, buf, extra_buf, collect,
-    block, progress, interrupted,
+    plant, controller, scenario, timeline, p, base_decimation, record_every, sensor_model, faults, buf, extra_buf,
+    collect, block, progress, interrupted,
 ):  # fmt: skip
     """The reference loop, one physics step at a time; (status, stop, flushed, x)."""
     dt = plant.dt
@@ -189,12 +192,8 @@ def _run_python(
     k_state = len(x)
     n_adaptive = controller.n_adaptive  # leading states that freeze under saturation (controllers.base)
     flushed = 0
-    payload = scenario.payload
-    k_payload = int(round(payload["t_s"] / dt)) if payload else -1
-    push = scenario.push
-    k_on = int(round(push["t_s"] / dt)) if push else -1
-    k_off = k_on + max(1, int(round(push["duration_s"] / dt))) if push else -1
-    k_period = int(round(push["period_s"] / dt)) if push else 0
+    payload, push, kick, tl = scenario.payload, scenario.push, faults.kick, timeline
+    n = tl.steps
     status, stop = "ok", n
     tau_cmd = (0.0, 0.0)
     wheels = (0.0, 0.0, False, False)
@@ -207,15 +206,14 @@ def _run_python(
             status, stop = "interrupted", k
             break
         t = k * dt
-        if k == k_payload:
+        if k == tl.payload:
             plant.scale_body_mass(payload["mass_factor"])
-        k_push = k_on + (k - k_on) % k_period if k_period and k >= k_on else k  # a repeated push: its period's step
-        if k_push == k_on:
-            plant.push(push["force_n"])
-        elif k_push == k_off:
-            plant.push(0.0)
-        if faults.kick:
-            faults.forces(k, plant)
+        edge = pulse(k, tl.push_on, tl.push_off, tl.push_period)
+        if edge:
+            plant.push(push["force_n"] if edge > 0 else 0.0)
+        edge = pulse(k, tl.kick_on, tl.kick_off, 0)
+        if edge:
+            plant.push(kick["force_n"] if edge > 0 else 0.0, lateral=kick["lateral"])
         zeta, zeta_dot = plant.truth()
         if not math.isfinite(sum(zeta) + sum(zeta_dot)) or plant.unstable():
             status, stop = "diverged", k
@@ -291,14 +289,15 @@ def _run_python(
 
 
 def _run_compiled(
-    plant, controller, scenario, p, n, decimation, record_every, sensor_model, faults, buf, extra_buf, collect,
-    block, progress, interrupted,
+    plant, controller, scenario, timeline, p, decimation, record_every, sensor_model, faults, buf, extra_buf,
+    collect, block, progress, interrupted,
 ):  # fmt: skip
     """The loop of run_episode in wipmj.engine, a block of BLOCK_S at a time; (status, stop, flushed, x)."""
     from wipmj import engine, model
 
+    n = timeline.steps
     comp = engine.Compiled(plant, controller, scenario, (p.R, p.D, p.tau_max), decimation, record_every,
-                           sensor_model, faults)  # fmt: skip
+                           sensor_model, faults, timeline)  # fmt: skip
     status, stop, k = "ok", n, 0
     while k < n:
         if interrupted:
@@ -315,7 +314,7 @@ def _run_compiled(
             progress(k, n)
     flushed = k
     # The plant's own bookkeeping, as the Python loop leaves it (the compiled loop moved its state in place).
-    payload_done = scenario.payload and stop >= int(round(scenario.payload["t_s"] / plant.dt))
+    payload_done = scenario.payload and stop >= timeline.payload
     if isinstance(plant, MujocoPlant):
         st = comp.st
         plant._yaw.prev, plant._yaw.turns, plant._s = st[engine.S_YAW_PREV], st[engine.S_TURNS], st[engine.S_S]
