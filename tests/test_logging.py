@@ -65,6 +65,29 @@ def test_every_channel_has_one_message_per_step_with_the_episode_values(logged):
     assert body[-1]["child_frame_id"] == "pendulum" and body[-1]["translation"]["z"] == ep.qpos[-1, 2]
 
 
+def test_each_wheel_frame_turns_by_its_encoder_angle(logged):
+    # /tf's wheel transforms, decoded by the official protobuf library: a rotation by the wheel's
+    # angle phi (qpos[7 + j]) about the axle, the body's y axis, as (x, y, z, w) = (0, sin phi/2, 0, cos phi/2).
+    ep, path = logged
+    msgs, _, _ = plain_messages(path)
+    for j, wheel in enumerate(("wheel_left", "wheel_right")):
+        frames = [next(t for t in m["transforms"] if t["child_frame_id"] == wheel) for m in msgs["/tf"]]
+        got = np.array([[f["rotation"].get(c, 0.0) for c in "xyzw"] for f in frames])
+        half = ep.qpos[:, 7 + j] / 2
+        want = np.column_stack([np.zeros_like(half), np.sin(half), np.zeros_like(half), np.cos(half)])
+        np.testing.assert_allclose(got, want, atol=1e-15, err_msg=wheel)
+
+
+def test_the_log_names_the_commit_that_wrote_it(logged):
+    from wipmj import mcaplog
+
+    _, path = logged
+    head = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, cwd=Path(__file__).parent)
+    if head.returncode != 0:
+        pytest.skip("not a git checkout")
+    assert mcaplog.read_log(path, topics=set()).meta["git_commit"] == head.stdout.strip()
+
+
 def test_our_reader_decodes_every_channel_of_a_complete_log(logged):
     from wipmj import mcaplog
 

@@ -200,7 +200,7 @@ class FoxgloveSink:
         estimate_names,
         meta: dict,
         true_estimates=None,
-        log_every: int = 1,
+        log_every: int,
         serve: tuple[str, int] | None = None,
     ):
         import foxglove
