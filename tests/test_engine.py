@@ -1,5 +1,6 @@
 """Two engines, one behaviour: the compiled loop (wipmj.engine) reproduces the Python reference loop."""
 
+import dataclasses
 import math
 from pathlib import Path
 
@@ -305,3 +306,32 @@ def test_a_plugin_law_is_compiled_once_per_process_and_anew_when_edited(tmp_path
     sc = scenario.replace_duration(scenario.load("paper"), 0.3)
     runs = [run_episode(plants.make_plant("paper", None, sc), c, sc, engine="compiled") for c in (first, other)]
     assert not np.array_equal(runs[0].tau_generalized[:, 1], runs[1].tau_generalized[:, 1])
+
+
+def _with(tables: str, duration: float) -> scenario.Scenario:
+    """The paper scenario with these TOML tables added."""
+    text = scenario.load("paper").source_text.replace("[reference]", tables + "\n[reference]")
+    return scenario.replace_duration(scenario.parse(text, "test"), duration)
+
+
+def test_a_repeated_push_and_a_tilt_reference_are_the_same_on_both_engines():
+    # No built-in scenario repeats a push or asks for a tilt other than 0: both engines must.
+    sc = _with("[push]\nt_s = 0.5\nduration_s = 0.05\nforce_n = 40.0\nperiod_s = 0.4\n", 3.0)
+    sc = dataclasses.replace(sc, reference={**sc.reference, "alpha_deg": 2.0})
+    for plant_name in ("mujoco", "paper"):
+        python, compiled = both(sc, "backstepping", plant_name)
+        assert_same(python, compiled)
+        assert np.all(python.reference[:, 3] == math.radians(2.0))
+    # The push came back: the forward speed jumps at 0.5 s and again at 0.9, 1.3, ... s.
+    v = python.truth[:, 4]
+    kicks = [k for k in range(1, len(v)) if v[k] - v[k - 1] > 2 * np.median(np.abs(np.diff(v)))]
+    assert any(abs(k * 1e-3 - 0.9) < 0.06 for k in kicks) and any(abs(k * 1e-3 - 1.7) < 0.06 for k in kicks)
+
+
+def test_a_mujoco_reset_ends_the_episode_as_diverged_on_both_engines():
+    # A body made 1e-9 times as heavy makes MuJoCo's accelerations huge: it warns and resets the
+    # state (finite, so only its clock going back shows it). Both loops end the episode there.
+    sc = _with("[run]\nfall_limit_deg = 1e6\n\n[payload]\nt_s = 0.4\nmass_factor = 1e-9\n", 1.0)
+    python, compiled = both(sc, "backstepping", "mujoco")
+    assert python.status == compiled.status == "diverged"
+    assert python.t_end_s == compiled.t_end_s < 0.45
