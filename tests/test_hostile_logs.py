@@ -133,3 +133,26 @@ def test_a_zstd_frame_inflating_past_its_chunks_claim_is_refused_without_the_mem
     complete, messages, peak_kb = out.stdout.split()
     assert (complete, messages) == ("False", "0")
     assert int(peak_kb) < 600_000  # well under the gigabyte the frame asks for (the interpreter and numba: ~250 MB)
+
+
+def test_a_schema_one_field_past_the_limit_is_refused_and_one_at_it_is_not():
+    # M0 = {M1 f0 (1999 doubles), then `extra` more doubles}: 2000 fields with extra = 0, 2001 with 1.
+    def size(extra: int):
+        f = descriptor_pb2.FileDescriptorProto(name="edge.proto", package="edge", syntax="proto3")
+        inner, outer = f.message_type.add(name="M1"), f.message_type.add(name="M0")
+        optional = descriptor_pb2.FieldDescriptorProto.LABEL_OPTIONAL
+        for i in range(1999):
+            inner.field.add(
+                name=f"d{i}", number=i + 1, label=optional, type=descriptor_pb2.FieldDescriptorProto.TYPE_DOUBLE
+            )
+        outer.field.add(name="f0", number=1, label=optional, type=descriptor_pb2.FieldDescriptorProto.TYPE_MESSAGE,
+                        type_name=".edge.M1")  # fmt: skip
+        for i in range(extra):
+            outer.field.add(
+                name=f"e{i}", number=i + 2, label=optional, type=descriptor_pb2.FieldDescriptorProto.TYPE_DOUBLE
+            )
+        schema = descriptor_pb2.FileDescriptorSet(file=[f]).SerializeToString()
+        return mcaplog._expanded_size(mcaplog.message_class(schema, "edge.M0").DESCRIPTOR)[0]
+
+    assert size(0) == mcaplog.MAX_SCHEMA_FIELDS
+    assert size(1) == mcaplog.MAX_SCHEMA_FIELDS + 1
