@@ -125,9 +125,10 @@ def test_a_zstd_frame_inflating_past_its_chunks_claim_is_refused_without_the_mem
     record = bytes([0x06]) + struct.pack("<Q", len(body) + len(bomb)) + body + bomb
     hostile = tmp_path / "bomb.mcap"
     hostile.write_bytes(data[:chunk] + record + data[chunk + 9 + length :])
-    probe = (
-        "import resource, sys; from wipmj import mcaplog; log = mcaplog.read_log(sys.argv[1], topics={'/truth'}); "
-        "print(log.complete, len(log.messages.get('/truth', [])), resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)"
+    probe = (  # VmHWM: this process's own peak (getrusage's maxrss keeps the forking parent's across exec)
+        "import re, sys; from wipmj import mcaplog; log = mcaplog.read_log(sys.argv[1], topics={'/truth'}); "
+        "peak = re.search(r'VmHWM:\\s+(\\d+)', open('/proc/self/status').read()).group(1); "
+        "print(log.complete, len(log.messages.get('/truth', [])), peak)"
     )
     out = subprocess.run([sys.executable, "-c", probe, str(hostile)], capture_output=True, text=True, check=True)
     complete, messages, peak_kb = out.stdout.split()

@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from wipmj import rolling, sensors
+from wipmj import rolling, scenario, sensors, timeline
 from wipmj.faults import Faults, control_decimation
 from wipmj.sensors import SensorModel, SensorNoise
 
@@ -107,32 +107,16 @@ def test_a_rate_drop_lengthens_the_control_period():
     assert control_decimation(400.0, 1e-3, 10) == 10 and control_decimation(30.0, 1e-3, 10) == 33
 
 
-class ForceRecorder:
-    def __init__(self):
-        self.calls = []
-
-    def push(self, force_n, lateral=False):
-        self.calls.append((force_n, lateral))
-
-
-def test_a_kick_is_applied_at_its_step_and_removed_after_its_duration():
+def test_a_kick_starts_at_its_step_and_ends_after_its_duration():
     # 40 N lateral from 6 s for 0.2 s on a 1 ms step: on at step 6000, off at step 6200.
-    f = Faults({"kick": {"t_s": 6.0, "duration_s": 0.2, "force_n": 40.0, "lateral": True}}, 1e-3)
-    plant = ForceRecorder()
-    on = {}
-    for k in range(5990, 6210):
-        f.forces(k, plant)
-        if plant.calls:
-            on[k] = plant.calls.pop()
-    assert on == {6000: (40.0, True), 6200: (0.0, True)}
+    def edges(kick: str, steps):
+        text = scenario.load("paper").source_text.replace("[reference]", f"[kick]\n{kick}\n\n[reference]")
+        tl = timeline.build(scenario.parse(text, "test"), 1e-3)
+        return {k: e for k in steps if (e := timeline.pulse(k, tl.kick_on, tl.kick_off, 0))}
+
+    assert edges("t_s = 6.0\nduration_s = 0.2\nforce_n = 40.0", range(5990, 6210)) == {6000: 1, 6200: -1}
     # A kick shorter than a step still lasts one step.
-    short = Faults({"kick": {"t_s": 0.01, "duration_s": 1e-5, "force_n": 5.0, "lateral": False}}, 1e-3)
-    plant, on = ForceRecorder(), {}
-    for k in range(20):
-        short.forces(k, plant)
-        if plant.calls:
-            on[k] = plant.calls.pop()
-    assert on == {10: (5.0, False), 11: (0.0, False)}
+    assert edges("t_s = 0.01\nduration_s = 1e-5\nforce_n = 5.0", range(20)) == {10: 1, 11: -1}
 
 
 def test_each_draw_goes_to_its_channel_with_its_sign():
