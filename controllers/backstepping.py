@@ -97,12 +97,12 @@ class AdaptiveBackstepping:
         self.n_heading = laws.N_HEADING[regressor]
         self.state_names = laws.FULL_NAMES if regressor == "full" else laws.PAPER_NAMES
         self.n_adaptive = len(self.true_state)
-        self._x0 = config.initial_fraction * self.true_state
-        self._floor = 0.1 * np.abs(self.true_state)
-        heading = np.arange(len(self._x0)) < self.n_heading
+        self.x0 = config.initial_fraction * self.true_state
+        self.floor = 0.1 * np.abs(self.true_state)
+        heading = np.arange(len(self.x0)) < self.n_heading
         gains = np.where(heading, config.gamma_heading, config.gamma_tilt)
         if config.normalised_gains or config.law == "full":
-            gains = gains * np.maximum(np.abs(self._x0), 1e-3) ** 2
+            gains = gains * np.maximum(np.abs(self.x0), 1e-3) ** 2
         self.gains = gains if config.adapt else np.zeros_like(gains)
         self._law = {
             "paper": laws.paper_law,
@@ -113,7 +113,7 @@ class AdaptiveBackstepping:
 
     def initial_state(self) -> np.ndarray:
         """Estimates at initial_fraction of the true values."""
-        return self._x0.copy()
+        return self.x0.copy()
 
     def true_parameters(self, alpha):
         """What the estimates estimate at tilt alpha (a float or an array of n tilts: shape (k,) or (k, n)).
@@ -136,7 +136,7 @@ class AdaptiveBackstepping:
         if not self.config.bounds:
             return x
         inertia = self.inertia_indices()
-        x[inertia] = np.maximum(x[inertia], self._floor[inertia])
+        x[inertia] = np.maximum(x[inertia], self.floor[inertia])
         return x
 
     def inertia_indices(self) -> list[int]:
@@ -187,5 +187,5 @@ class AdaptiveBackstepping:
         tau1, tau2, x_dot, z = self._evaluate(zeta, zeta_dot, ref.theta, ref.alpha, xs)
         x_dot = np.array(x_dot)
         if self.config.leakage and self.config.adapt:
-            x_dot -= self.config.leakage * (x - self._x0)
+            x_dot -= self.config.leakage * (x - self.x0)
         return Output((tau1, tau2), x_dot, float(sum(self.lyapunov_parts(zeta[2], z, xs))))

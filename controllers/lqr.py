@@ -44,7 +44,7 @@ class Lqr:
         R = np.array([[config.r_tau2]])
         P = scipy.linalg.solve_continuous_are(A, B, Q, R)
         self.K = np.linalg.solve(R, B.T @ P).ravel()
-        self._P = P
+        self.P = P
 
     def initial_state(self) -> np.ndarray:
         """No adaptation state."""
@@ -59,7 +59,7 @@ class Lqr:
         cfg = self.config
         tau1, tau2, lyap = laws.lqr_law(
             self.K,
-            self._P,
+            self.P,
             self.m11,
             cfg.kp_heading,
             cfg.kd_heading,

@@ -119,3 +119,24 @@ def test_the_layers_in_architecture_md_are_the_codes():
     drawn = (ROOT / "docs" / "architecture.md").read_text()
     for layer, names in layers(graph()).items():
         assert f"{layer:2d}  {' '.join(n.removeprefix('wipmj.') for n in names)}\n" in drawn, layer
+
+
+# MuJoCo's own C pointers (MjModel._address, MjData._address: ../shared/PERF-NOTES.md), the one
+# underscored attribute of another object the loops may read.
+FOREIGN_ALLOWED = {"_address"}
+
+
+def foreign_private_reads(path: Path) -> list[str]:
+    """`obj._name` in path where obj is not self: another object's private attribute."""
+    found = []
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.Attribute) and node.attr.startswith("_") and not node.attr.startswith("__"):
+            owner = node.value
+            if not (isinstance(owner, ast.Name) and owner.id in ("self", "cls")) and node.attr not in FOREIGN_ALLOWED:
+                found.append(f"{path.name}:{node.lineno} {ast.unparse(node)}")
+    return found
+
+
+@pytest.mark.parametrize("name", ["engine.py", "runner.py"])
+def test_the_loops_read_no_other_objects_private_attributes(name):
+    assert foreign_private_reads(ROOT / "wipmj" / name) == []

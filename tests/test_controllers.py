@@ -300,7 +300,7 @@ def test_lqr_gain_equals_the_one_of_a_hand_linearisation():
         xs.append(step @ xs[-1])
     xs = np.array(xs)
     cost = np.trapezoid(np.einsum("ti,ij,tj->t", xs, Q, xs) + Rw * (xs @ K.ravel()) ** 2, dx=dt)
-    assert cost == pytest.approx(x0 @ lqr._P @ x0, rel=1e-4)
+    assert cost == pytest.approx(x0 @ lqr.P @ x0, rel=1e-4)
 
     def cost_of(gain):  # x0^T X x0 with (A - B k)^T X + X (A - B k) = -(Q + k^T R k)
         a = A - Bm @ gain

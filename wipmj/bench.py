@@ -62,7 +62,7 @@ def _replay(ep, plant) -> float:
     tau = np.ascontiguousarray(ep.tau_wheels)
     m, d = plant.model, plant.data
     t0 = time.perf_counter()
-    engine.replay(m._address, d._address, d.ctrl, plant._act[0], plant._act[1], tau)
+    engine.replay(m._address, d._address, d.ctrl, plant.actuator_ids[0], plant.actuator_ids[1], tau)
     return len(tau) / (time.perf_counter() - t0)
 
 
@@ -87,7 +87,14 @@ def _batch(n: int, seconds: float, nthread: int, replay: bool = False) -> float:
     def go(job):
         plant, tau = job
         plant.reset(sc.zeta0, sc.zeta_dot0)
-        engine.replay(plant.model._address, plant.data._address, plant.data.ctrl, plant._act[0], plant._act[1], tau)
+        engine.replay(
+            plant.model._address,
+            plant.data._address,
+            plant.data.ctrl,
+            plant.actuator_ids[0],
+            plant.actuator_ids[1],
+            tau,
+        )
         return len(tau)
 
     t0 = time.perf_counter()

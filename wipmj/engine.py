@@ -488,7 +488,7 @@ class Compiled:
             ip[I_CTRL] = CTRL_EXTERNAL
         elif isinstance(inner, Lqr):
             ip[I_CTRL] = CTRL_LQR
-            self.lqr_k, self.lqr_p = inner.K.copy(), inner._P.copy()
+            self.lqr_k, self.lqr_p = inner.K.copy(), inner.P.copy()
             fp[F_LQR_M11], fp[F_KP], fp[F_KD] = inner.m11, inner.config.kp_heading, inner.config.kd_heading
         else:
             cfg = inner.config
@@ -500,7 +500,7 @@ class Compiled:
             ip_params = inner.params
             fp[F_RADIUS], fp[F_M11_0], fp[F_K] = ip_params.R, ip_params.m11_upright, ip_params.K
             fp[F_A], fp[F_ML] = ip_params.m22 * ip_params.m33, ip_params.m23
-            self.gains, self.x0, self.floor = inner.gains.copy(), inner._x0.copy(), inner._floor.copy()
+            self.gains, self.x0, self.floor = inner.gains.copy(), inner.x0.copy(), inner.floor.copy()
             self.true_state = inner.true_state.copy()
             self.inertia = np.array(inner.inertia_indices(), np.int64)
             if isinstance(controller, SpeedLoop):
@@ -533,7 +533,7 @@ class Compiled:
         self.queue = np.zeros((f.delay + 1, 2))
         # Sensor noise: the same stream of normal draws as SensorModel.corrupt, drawn block by block.
         self.sensor_model = sensor_model
-        ip[I_IDEAL] = sensor_model._ideal
+        ip[I_IDEAL] = sensor_model.ideal
         ip[I_COUNTS] = sensor_model.noise.encoder_counts_per_rev
         fp[F_GB], fp[F_GN], fp[F_PB], fp[F_PN], _, fp[F_EN] = sensor_model.parameters()
         # The plant.
@@ -543,16 +543,15 @@ class Compiled:
         empty2, empty1 = np.zeros((1, 6)), np.zeros(1)
         if isinstance(plant, plants.MujocoPlant):
             m, d = plant.model, plant.data
-            ip[I_PLANT], ip[I_BODY] = PLANT_MUJOCO, plant._body
+            ip[I_PLANT], ip[I_BODY] = PLANT_MUJOCO, plant.body_id
             ip[I_ROOT_Q], ip[I_ROOT_V] = plant.idx.root_qpos, plant.idx.root_dof
             ip[I_WHEEL_Q : I_WHEEL_Q + 2] = plant.idx.wheel_qpos
             ip[I_WHEEL_V : I_WHEEL_V + 2] = plant.idx.wheel_dof
-            ip[I_WHEEL_B : I_WHEEL_B + 2] = plant._wheel_bodies
-            ip[I_ACT : I_ACT + 2] = plant._act
-            st[S_YAW_PREV], st[S_TURNS] = plant._yaw.prev, plant._yaw.turns
-            st[S_S], st[S_V], st[S_STEPS] = plant._s, plant._truth[1][1], plant._steps
+            ip[I_WHEEL_B : I_WHEEL_B + 2] = plant.wheel_body_ids
+            ip[I_ACT : I_ACT + 2] = plant.actuator_ids
+            st[S_YAW_PREV], st[S_TURNS], st[S_S], st[S_V], st[S_STEPS] = plant.loop_state()
             self.mj = (m._address, d._address, d.qpos, d.qvel, d.ctrl, d.sensordata)
-            self.mj += (np.array(plant._sensor_order, np.int64), d.xfrc_applied, m.body_mass, m.body_inertia)
+            self.mj += (np.array(plant.sensor_columns, np.int64), d.xfrc_applied, m.body_mass, m.body_inertia)
             self.mj += (d.cfrc_ext, _time_view(d))
             self.analytic = (np.zeros(6), np.zeros(2), analytic.coefficients(p), analytic.coefficients(p))
         else:
@@ -565,7 +564,7 @@ class Compiled:
 
                 k = scenario.payload["mass_factor"]
                 after = dataclasses.replace(p, M=p.M * k, Ixx=p.Ixx * k, Iyy=p.Iyy * k, Izz=p.Izz * k)
-            self.analytic = (plant._x, plant._xy, plant._prm, analytic.coefficients(after))
+            self.analytic = (plant.state, plant.xy, plant.coefficients, analytic.coefficients(after))
         self.ip, self.fp, self.st = ip, fp, st
 
     def advance(self, k0: int, k1: int, buf: np.ndarray, extra: np.ndarray) -> tuple[int, int]:

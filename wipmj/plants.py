@@ -71,16 +71,18 @@ class MujocoPlant:
         self.params = model.extract_params(mj_model)
         self.dt = self.params.dt
         self.idx = rolling.Indices(mj_model)
-        self._body = mujoco.mj_name2id(mj_model, mujoco.mjtObj.mjOBJ_BODY, model.BODY)
-        self._act = [mujoco.mj_name2id(mj_model, mujoco.mjtObj.mjOBJ_ACTUATOR, a) for a in model.ACTUATORS]
-        self._sensor_order = sensors.sensordata_columns(mj_model)
+        # Model indices (read by the compiled loop, which steps this model's data itself): the
+        # pendulum body, the two wheel actuators and bodies, and sensordata's columns in sensors.py's order.
+        self.body_id = mujoco.mj_name2id(mj_model, mujoco.mjtObj.mjOBJ_BODY, model.BODY)
+        self.actuator_ids = [mujoco.mj_name2id(mj_model, mujoco.mjtObj.mjOBJ_ACTUATOR, a) for a in model.ACTUATORS]
+        self.sensor_columns = sensors.sensordata_columns(mj_model)
         wheel_bodies = [mujoco.mj_name2id(mj_model, mujoco.mjtObj.mjOBJ_BODY, w) for w in model.WHEELS]
         self._friction_geoms = model.ground_and_wheel_geoms(mj_model)
-        self._wheel_bodies = wheel_bodies
+        self.wheel_body_ids = wheel_bodies
         # What payload and friction events change, to restore at every reset.
         self._base = (
-            mj_model.body_mass[self._body],
-            mj_model.body_inertia[self._body].copy(),
+            mj_model.body_mass[self.body_id],
+            mj_model.body_inertia[self.body_id].copy(),
             mj_model.geom_friction[:, 0].copy(),
             self.params,
         )
@@ -99,8 +101,8 @@ class MujocoPlant:
     def reset(self, zeta: np.ndarray, zeta_dot: np.ndarray) -> None:
         """Rolling state at zeta, zeta_dot, resting on the ground at the static sink-in; events undone."""
         mass, inertia, friction, self.params = self._base
-        self.model.body_mass[self._body] = mass
-        self.model.body_inertia[self._body] = inertia
+        self.model.body_mass[self.body_id] = mass
+        self.model.body_inertia[self.body_id] = inertia
         self.model.geom_friction[:, 0] = friction
         self._forces = {False: (0.0, 0.0), True: (0.0, 0.0)}
         mujoco.mj_resetData(self.model, self.data)
@@ -119,12 +121,22 @@ class MujocoPlant:
         """
         v0 = self._truth[1][1]
         ctrl = self.data.ctrl
-        ctrl[self._act[0]] = tau_l
-        ctrl[self._act[1]] = tau_r
+        ctrl[self.actuator_ids[0]] = tau_l
+        ctrl[self.actuator_ids[1]] = tau_r
         mujoco.mj_step2(self.model, self.data)
         mujoco.mj_step1(self.model, self.data)
         self._steps += 1
         self._observe(v0)
+
+    def loop_state(self) -> tuple[float, float, float, float, int]:
+        """(previous yaw [rad], turns [rad], s [m], v [m/s], steps taken): the bookkeeping the compiled
+        loop carries on from (engine.Compiled), as step() would."""
+        return self._yaw.prev, self._yaw.turns, self._s, self._truth[1][1], self._steps
+
+    def resume(self, yaw_prev: float, turns: float, s: float, steps: int) -> None:
+        """Take the bookkeeping back from a compiled loop that stepped this plant's MjData in place."""
+        self._yaw.prev, self._yaw.turns, self._s, self._steps = yaw_prev, turns, s, steps
+        self._observe()
 
     def _observe(self, v_prev: float | None = None) -> None:
         """Ground truth of the new state, computed once per step (heading unwrapped, s integrated)."""
@@ -141,7 +153,7 @@ class MujocoPlant:
     def sensor_vector(self) -> list[float]:
         """Gyro, quaternion, encoders and accelerometer read by sensor name (sensors.py layout)."""
         sd = self.data.sensordata.tolist()
-        return [sd[i] for i in self._sensor_order]
+        return [sd[i] for i in self.sensor_columns]
 
     def truth(self) -> tuple[tuple, tuple]:
         """zeta, zeta_dot of the free body (heading unwrapped, s integrated)."""
@@ -153,7 +165,7 @@ class MujocoPlant:
         self._forces[lateral] = (force_n * math.cos(theta), force_n * math.sin(theta))
         fx = self._forces[False][0] + self._forces[True][0]
         fy = self._forces[False][1] + self._forces[True][1]
-        self.data.xfrc_applied[self._body, :3] = (fx, fy, 0.0)
+        self.data.xfrc_applied[self.body_id, :3] = (fx, fy, 0.0)
 
     def unstable(self) -> bool:
         """MuJoCo reset the state after a bad qacc/qvel/qpos warning: its time jumped back.
@@ -165,8 +177,8 @@ class MujocoPlant:
 
     def scale_body_mass(self, factor: float) -> None:
         """Scale body_mass and body_inertia of the pendulum in this plant's own model."""
-        self.model.body_mass[self._body] *= factor
-        self.model.body_inertia[self._body] *= factor
+        self.model.body_mass[self.body_id] *= factor
+        self.model.body_inertia[self.body_id] *= factor
         self.params = model.extract_params(self.model)
 
     def set_friction(self, mu: float) -> None:
@@ -184,7 +196,7 @@ class MujocoPlant:
     def wheel_normal_forces(self) -> np.ndarray:
         """Vertical contact force on each wheel during the last step [N] (cfrc_ext, world z: the normal
         force on flat ground; MuJoCo computes it because the model has an accelerometer)."""
-        return self.data.cfrc_ext[self._wheel_bodies, 5].copy()
+        return self.data.cfrc_ext[self.wheel_body_ids, 5].copy()
 
 
 class AnalyticPlant:
@@ -197,40 +209,40 @@ class AnalyticPlant:
         self.variant = variant
         self.params = self._base_params = params
         self.dt = params.dt
-        self._prm = analytic.coefficients(params)
-        self._x = np.zeros(6)
-        self._xy = np.zeros(2)
+        self.coefficients = analytic.coefficients(params)
+        self.state = np.zeros(6)
+        self.xy = np.zeros(2)
         self._force = 0.0
         self._lateral = 0.0
 
     def reset(self, zeta: np.ndarray, zeta_dot: np.ndarray) -> None:
         """State x = [zeta, zeta_dot]."""
-        self._x = np.concatenate([zeta, zeta_dot]).astype(float)
-        self._xy = np.zeros(2)
+        self.state = np.concatenate([zeta, zeta_dot]).astype(float)
+        self.xy = np.zeros(2)
         self.params = self._base_params  # undo payload and friction events of an earlier episode
-        self._prm = analytic.coefficients(self.params)
+        self.coefficients = analytic.coefficients(self.params)
         self._force = 0.0
         self._lateral = 0.0
 
     def step(self, tau_l: float, tau_r: float) -> None:
         """One RK4 step of length dt with the torques held (analytic.rk4_step)."""
-        x = self._x
-        self._x = analytic.rk4_step(
-            self.variant == "full", self._prm, x, tau_l, tau_r, self._force, self._lateral, self.dt
+        x = self.state
+        self.state = analytic.rk4_step(
+            self.variant == "full", self.coefficients, x, tau_l, tau_r, self._force, self._lateral, self.dt
         )
         # Where the axle is on the floor (for the 3D views): trapezoid on v (cos theta, sin theta).
-        for state in (x, self._x):
-            self._xy += 0.5 * self.dt * state[4] * np.array([math.cos(state[0]), math.sin(state[0])])
+        for state in (x, self.state):
+            self.xy += 0.5 * self.dt * state[4] * np.array([math.cos(state[0]), math.sin(state[0])])
 
     def sensor_vector(self) -> np.ndarray:
         """The sensors of the ideal rolling robot in this state (accelerometer left at zero)."""
         y = np.empty(sensors.SIZE)
-        analytic.rolling_sensors(self.params.R, self.params.D, self._x, y)
+        analytic.rolling_sensors(self.params.R, self.params.D, self.state, y)
         return y
 
     def truth(self) -> tuple[tuple, tuple]:
         """The integrated state."""
-        x = self._x.tolist()
+        x = self.state.tolist()
         return tuple(x[:3]), tuple(x[3:])
 
     def push(self, force_n: float, lateral: bool = False) -> None:
@@ -248,7 +260,7 @@ class AnalyticPlant:
         """Scale M and the pendulum inertias."""
         p = self.params
         self.params = dataclasses.replace(p, M=p.M * factor, Ixx=p.Ixx * factor, Iyy=p.Iyy * factor, Izz=p.Izz * factor)
-        self._prm = analytic.coefficients(self.params)
+        self.coefficients = analytic.coefficients(self.params)
 
     def set_friction(self, mu: float) -> None:
         """Recorded only: the analytic model assumes rolling without slip."""
@@ -256,9 +268,9 @@ class AnalyticPlant:
 
     def generalized(self) -> tuple[np.ndarray, np.ndarray]:
         """The MuJoCo coordinates of this rolling state (axle at height R, wheel angles as the encoders)."""
-        theta, v = self._x[0], self._x[4]
+        theta, v = self.state[0], self.state[4]
         y = self.sensor_vector()
-        q = [self._xy[0], self._xy[1], self.params.R, *y[sensors.QUAT], *y[sensors.ENC_POS]]
+        q = [self.xy[0], self.xy[1], self.params.R, *y[sensors.QUAT], *y[sensors.ENC_POS]]
         qd = [v * math.cos(theta), v * math.sin(theta), 0.0, *y[sensors.GYRO], *y[sensors.ENC_VEL]]
         return np.array(q), np.array(qd)
 

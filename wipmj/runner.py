@@ -317,9 +317,7 @@ def _run_compiled(
     payload_done = scenario.payload and stop >= timeline.payload
     if isinstance(plant, MujocoPlant):
         st = comp.st
-        plant._yaw.prev, plant._yaw.turns, plant._s = st[engine.S_YAW_PREV], st[engine.S_TURNS], st[engine.S_S]
-        plant._steps = int(st[engine.S_STEPS])
-        plant._observe()
+        plant.resume(st[engine.S_YAW_PREV], st[engine.S_TURNS], st[engine.S_S], int(st[engine.S_STEPS]))
         if payload_done:  # the compiled loop scaled the model's mass and inertia
             plant.params = model.extract_params(plant.model)
     elif payload_done:

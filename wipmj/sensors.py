@@ -82,11 +82,11 @@ class SensorModel:
     def __init__(self, noise: SensorNoise):
         self.noise = noise
         self.rng = np.random.default_rng(noise.seed)
-        self._ideal = noise.ideal
+        self.ideal = noise.ideal
 
     def corrupt(self, y):
         """Noisy copy of the sensor vector (the same object when the sensors are ideal)."""
-        if self._ideal:
+        if self.ideal:
             return y
         y = np.array(y, dtype=float)
         corrupt(y, self.rng.standard_normal(6), *self.parameters())
