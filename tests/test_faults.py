@@ -126,3 +126,48 @@ def test_batch_marks_a_diverging_controller():
     assert [o["status"] for o in out] == ["ok", "diverged", "ok"]
     assert out[1]["t_end_s"] == 0.0 and json.dumps(out[0]) == json.dumps(out[2])
     assert json.loads(json.dumps(out, default=str))[1]["status"] == "diverged"  # the summaries survive JSON
+
+
+class _EveryStep:
+    """A sink asking for the sensor vector at every step."""
+
+    log_every = 1
+
+    def block(self, rec, start, stop):
+        pass
+
+
+def _slipping(wheel: str, duration: float = 3.0) -> scenario.Scenario:
+    table = f'[encoder_slip]\nt_s = 1.0\nduration_s = 0.5\nwheel = "{wheel}"\n'
+    text = scenario.load("paper").source_text.replace("[reference]", table + "\n[reference]")
+    return scenario.replace_duration(scenario.parse(text, "slip"), duration)
+
+
+@pytest.mark.parametrize("wheel", ["left", "right"])
+def test_a_slipping_encoder_reads_no_motion_then_lags_by_what_it_missed(wheel):
+    sc = _slipping(wheel)
+    plant = plants.make_plant("mujoco", None, sc)
+    ep = run_episode(plant, catalog.make_controller("backstepping", plant.params, {}), sc, sinks=[_EveryStep()])
+    j = 0 if wheel == "left" else 1
+    read, true = ep.sensors[:, 7 + j], ep.qpos[:, 7 + j]  # the encoder's angle, the wheel's angle
+    during = (ep.t >= 1.0) & (ep.t < 1.5)
+    start = np.flatnonzero(during)[0]
+    assert np.all(read[during] == read[start]) and np.all(ep.sensors[during, 9 + j] == 0.0)
+    missed = true[np.flatnonzero(during)[-1]] - true[start]
+    after = ep.t >= 1.5
+    np.testing.assert_allclose(read[after], true[after] - missed, atol=1e-12)
+    assert abs(missed) > 0.05  # the wheel turned during the slip: the test sees a lag
+    other = 1 - j
+    np.testing.assert_allclose(ep.sensors[:, 7 + other], ep.qpos[:, 7 + other], atol=1e-12)  # the other is untouched
+
+
+def test_a_slipping_encoder_is_the_same_on_both_engines():
+    for wheel, plant_name in (("left", "mujoco"), ("right", "paper")):
+        sc = _slipping(wheel)
+        eps = []
+        for engine in ("python", "compiled"):
+            plant = plants.make_plant(plant_name, None, sc)
+            ctrl = catalog.make_controller("backstepping", plant.params, {})
+            eps.append(run_episode(plant, ctrl, sc, sinks=[_EveryStep()], engine=engine))
+        for field in ("truth", "estimate", "sensors", "tau_wheels", "estimates"):
+            np.testing.assert_array_equal(getattr(eps[0], field), getattr(eps[1], field), err_msg=field)

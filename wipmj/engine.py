@@ -60,12 +60,14 @@ _speed_filter = numba.njit(cache=True)(laws.speed_filter)
 )
 I_WHEEL_Q, I_WHEEL_V, I_WHEEL_B, I_ACT = 31, 33, 35, 37  # pairs
 I_KPUSH_PERIOD = 39
-N_IP = 40
+I_SLIP, I_SLIP_WHEEL = 40, 41
+N_IP = 42
 (F_DT, F_R, F_D, F_TAUMAX, F_FALL, F_TH0, F_THRATE, F_ALD, F_VD, F_C1, F_C2, F_C3, F_C4, F_LEAK, F_RADIUS) = range(15)
 (F_M11_0, F_K, F_A, F_ML, F_KV, F_WF, F_AMAX, F_LQR_M11, F_KP, F_KD, F_PAY, F_PUSH_F, F_KICK_F) = range(15, 28)
 (F_SENS_T, F_SENS_DUR, F_BIAS_T, F_BIAS_G, F_BIAS_P, F_MOTOR_T, F_MOTOR_F, F_RATE_T, F_RATE_HZ) = range(28, 37)
 (F_GB, F_GN, F_PB, F_PN, F_EN) = range(37, 42)
-N_FP = 42
+F_SLIP_T, F_SLIP_DUR = 42, 43
+N_FP = 44
 PLANT_MUJOCO, PLANT_FULL, PLANT_PAPER = 0, 1, 2
 CTRL_BACKSTEPPING, CTRL_LQR, CTRL_EXTERNAL, CTRL_LAW = 0, 1, 2, 3
 LAW_CODES = {"paper": 0, "weighted": 1, "full": 2}
@@ -176,7 +178,7 @@ def _time_view(data: mujoco.MjData) -> np.ndarray:
 
 @numba.njit(cache=True, nogil=True)  # nogil: batch.run_batch runs episodes on threads
 def _block(
-    k0, k1, ip, fp, st, x, gains, x0, floor, inertia, true_state, lqr_k, lqr_p, y, held, normals, queue,
+    k0, k1, ip, fp, st, x, gains, x0, floor, inertia, true_state, lqr_k, lqr_p, y, held, slip, normals, queue,
     buf, extra, madr, dadr, qpos, qvel, ctrl, sd, cols, xfrc, body_mass, body_inertia, cfrc, sim_time,
     ax, axy, prm, prm_after, law_fn, law_p, law_x_dot, law_state, law_ref,
 ):  # fmt: skip
@@ -245,6 +247,8 @@ def _block(
             )  # fmt: skip
         if ip[I_BIAS] == 1 and t >= fp[F_BIAS_T]:
             faults.imu_bias(y, fp[F_BIAS_G], fp[F_BIAS_P])
+        if ip[I_SLIP] == 1:
+            faults.encoder_slip(y, ip[I_SLIP_WHEEL], fp[F_SLIP_T] <= t < fp[F_SLIP_T] + fp[F_SLIP_DUR], slip)
         mode = ip[I_SENS_MODE]
         if mode != 0 and fp[F_SENS_T] <= t < fp[F_SENS_T] + fp[F_SENS_DUR]:
             if mode == 2:
@@ -524,6 +528,10 @@ class Compiled:
             ip[I_BIAS] = 1
             fp[F_BIAS_T], fp[F_BIAS_G] = f.bias["t_s"], f.bias["gyro_rad_s"]
             fp[F_BIAS_P] = math.radians(f.bias["pitch_deg"])
+        if f.slip:
+            ip[I_SLIP], ip[I_SLIP_WHEEL] = 1, f.slip["wheel"] == "right"
+            fp[F_SLIP_T], fp[F_SLIP_DUR] = f.slip["t_s"], f.slip["duration_s"]
+        self.slip = np.zeros(3)
         if f.motor:
             ip[I_MOTOR], ip[I_MOTOR_LEFT] = 1, f.motor["wheel"] == "left"
             fp[F_MOTOR_T], fp[F_MOTOR_F] = f.motor["t_s"], f.motor["torque_factor"]
@@ -575,7 +583,7 @@ class Compiled:
             normals = self.sensor_model.rng.standard_normal((k1 - k0, 6))
         return _block(
             k0, k1, self.ip, self.fp, self.st, self.x, self.gains, self.x0, self.floor, self.inertia,
-            self.true_state, self.lqr_k, self.lqr_p, self.y, self.held, normals, self.queue, buf, extra,
+            self.true_state, self.lqr_k, self.lqr_p, self.y, self.held, self.slip, normals, self.queue, buf, extra,
             *self.mj, *self.analytic, *self.law,
         )  # fmt: skip
 

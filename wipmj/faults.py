@@ -26,6 +26,21 @@ def imu_bias(y, gyro_rad_s: float, pitch_rad: float) -> None:
 
 
 @register_jitable
+def encoder_slip(y, wheel: int, slipping: bool, held) -> None:
+    """One wheel's encoder (0 left, 1 right) slipping on its shaft, in place: while slipping it reads
+    the angle it had when the slip began and no rate; after, the true angle less what it missed.
+    held = [slip begun (0/1), the angle read then, the angle missed so far] (the fault's state)."""
+    pos, rate = 7 + wheel, 9 + wheel  # sensors.ENC_POS, ENC_VEL
+    if slipping:
+        if held[0] == 0.0:
+            held[0], held[1] = 1.0, y[pos]
+        held[2] = y[pos] - held[1]
+        y[pos], y[rate] = held[1], 0.0
+    elif held[0] == 1.0:
+        y[pos] -= held[2]
+
+
+@register_jitable
 def dropout(y) -> None:
     """Readings drop to zero (orientation to the identity), in place."""
     y[:] = 0.0
@@ -59,14 +74,22 @@ class Faults:
         self._queue = collections.deque(maxlen=self.delay + 1)
         self.rate = faults.get("rate_drop")
         self.kick = faults.get("kick")
+        self.slip = faults.get("encoder_slip")
+        self._slip = np.zeros(3)  # encoder_slip's state
         self._held = None
         self.active = bool(faults)
 
     def sensors(self, t: float, y: list) -> list:
-        """IMU bias step, then dropout (readings 0, identity orientation) or freeze (reading at the fault's start)."""
+        """IMU bias step, encoder slip, then dropout (readings 0, identity orientation) or freeze (reading
+        at the fault's start)."""
         if self.bias and t >= self.bias["t_s"]:
             y = np.array(y, dtype=float)
             imu_bias(y, self.bias["gyro_rad_s"], math.radians(self.bias["pitch_deg"]))
+        slip = self.slip
+        if slip:
+            y = np.array(y, dtype=float)
+            slipping = slip["t_s"] <= t < slip["t_s"] + slip["duration_s"]
+            encoder_slip(y, 1 if slip["wheel"] == "right" else 0, slipping, self._slip)
         s = self.sensor
         if s and s["t_s"] <= t < s["t_s"] + s["duration_s"]:
             if s["mode"] == "zero":

@@ -62,6 +62,8 @@ SCHEMA: dict[str, dict[str, tuple[str, object]]] = {
     "actuator_delay": {"periods": ("int_nonneg", 0)},
     "rate_drop": {"t_s": ("nonneg", 0.0), "control_rate_hz": ("pos", 100.0)},
     "kick": {"t_s": ("nonneg", 0.0), "duration_s": ("pos", 0.1), "force_n": ("real", 0.0), "lateral": ("bool", True)},
+    # A wheel's encoder slips on its shaft for duration_s: it reads no motion, and then lags by what it missed.
+    "encoder_slip": {"t_s": ("nonneg", 0.0), "duration_s": ("pos", 0.5), "wheel": ("wheel", "left")},
     "obstacle": {"distance_m": ("pos", 1.0), "height_m": ("pos", 0.02), "length_m": ("pos", 0.3)},
     # What validate checks (docs/validation.md); each key overrides what the scenario's content implies.
     "checks": {
@@ -85,7 +87,8 @@ SCHEMA: dict[str, dict[str, tuple[str, object]]] = {
     },
 }
 
-FAULT_SECTIONS = ("sensor_fault", "imu_bias_step", "motor_fault", "actuator_delay", "rate_drop", "kick", "obstacle")
+FAULT_SECTIONS = ("sensor_fault", "imu_bias_step", "encoder_slip", "motor_fault", "actuator_delay", "rate_drop", "kick",
+                  "obstacle")  # fmt: skip
 
 # Magnitudes beyond these are no physical setting (1e9 s is 30 years) and would overflow or allocate
 # without bound downstream; a positive setting below MIN_POSITIVE is a typo for 0, or an overflow.
