@@ -6,6 +6,8 @@ import dataclasses
 
 import numpy as np
 
+from wipmj.sensors import SIZE as SENSOR_SIZE
+
 
 @dataclasses.dataclass
 class Episode:
@@ -42,3 +44,34 @@ class Episode:
     @property
     def n_steps(self) -> int:
         return self.n if self.steps < 0 else self.steps
+
+
+# The recorded row of a step, as both loops write it (engine._block by the same offsets): these
+# columns, then the controller's state ("estimates"); the extras (for logs) in a second buffer.
+LAYOUT = (("truth", 6), ("estimate", 6), ("reference", 6), ("tau_generalized", 2), ("tau_wheels", 2),
+           ("saturated", 2), ("lyapunov", 1))  # then ("estimates", k_state)  # fmt: skip
+EXTRAS = (("sensors", SENSOR_SIZE), ("normal_forces", 2), ("qpos", 9), ("qvel", 8))
+
+
+def record_buffers(n: int, k_state: int):
+    """(buf, extra_buf, rec) for n steps (one block): one flat row per step (a single numpy write)
+    and named column views. Without a sink that records the extras they stay NaN."""
+    buf = np.full((n, sum(w for _, w in LAYOUT) + k_state), np.nan)
+    extra_buf = np.full((n, sum(w for _, w in EXTRAS)), np.nan)
+    return buf, extra_buf, views(buf, extra_buf, k_state)
+
+
+def views(buf: np.ndarray, extra_buf: np.ndarray, k_state: int) -> dict:
+    """The named columns of the runner's row layout (engine.py writes the same layout)."""
+    rec, col = {}, 0
+    for name, w in (*LAYOUT, ("estimates", k_state)):
+        rec[name] = buf[:, col] if name == "lyapunov" else buf[:, col : col + w]
+        col += w
+    col = 0
+    for name, w in EXTRAS:
+        rec[name] = extra_buf[:, col : col + w]
+        col += w
+    return rec
+
+
+NO_EXTRAS = np.zeros((1, sum(w for _, w in EXTRAS)))  # what the compiled loop gets when nothing records the extras

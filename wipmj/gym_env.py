@@ -29,9 +29,9 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 import wipmj
 from wipmj import engine, plants
 from wipmj import scenario as scenarios
+from wipmj.episode import NO_EXTRAS, record_buffers
 from wipmj.external import ExternalTorques
 from wipmj.faults import Faults
-from wipmj.runner import _NO_EXTRAS, _record_buffers
 from wipmj.sensors import SensorModel
 from wipmj.timeline import build as build_timeline
 
@@ -71,7 +71,7 @@ class WheeledPendulumEnv(gymnasium.Env):
         limit = np.float32(self.tau_max)
         self.action_space = spaces.Box(-limit, limit, (2,), np.float32)
         self.observation_space = spaces.Box(-np.inf, np.inf, (OBS_SIZE,), np.float32)
-        self.buf, _, _ = _record_buffers(self.frame_skip, 0)
+        self.buf, _, _ = record_buffers(self.frame_skip, 0)
         self._renderer = None
         self.comp = None
 
@@ -119,7 +119,7 @@ class WheeledPendulumEnv(gymnasium.Env):
 
     def _advance(self, steps: int) -> tuple[int, int]:
         """Run `steps` physics steps; (steps recorded, code: 0 running, 1 diverged, 2 fell)."""
-        code, at = self.comp.advance(self.k, self.k + steps, self.buf, _NO_EXTRAS)
+        code, at = self.comp.advance(self.k, self.k + steps, self.buf, NO_EXTRAS)
         n = at - self.k
         self.k = at
         return n, code

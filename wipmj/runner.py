@@ -17,13 +17,12 @@ import threading
 import numpy as np
 
 from controllers.base import LawController
-from wipmj.episode import Episode
+from wipmj.episode import LAYOUT, NO_EXTRAS, Episode, record_buffers, views
 from wipmj.estimator import Estimator
 from wipmj.faults import Faults
 from wipmj.mixer import Mixer
 from wipmj.plants import MujocoPlant, Plant
 from wipmj.scenario import Scenario, reference_trajectory
-from wipmj.sensors import SIZE as SENSOR_SIZE
 from wipmj.sensors import SensorModel
 from wipmj.timeline import build as build_timeline
 from wipmj.timeline import pulse
@@ -66,7 +65,6 @@ MAX_KEPT_SAMPLES = 2_000_000
 
 
 ENGINES = ("auto", "compiled", "python")
-_NO_EXTRAS = np.zeros((1, SENSOR_SIZE + 19))  # what the compiled loop gets when nothing records the extras
 
 
 def run_episode(
@@ -101,7 +99,7 @@ def run_episode(
     # Sensors, contact forces and MuJoCo coordinates are only for logs: recorded on the steps a sink logs.
     record_every = math.gcd(*(getattr(s, "log_every", 1) for s in sinks)) if sinks else 0
     block = max(1, int(round(BLOCK_S / dt)))
-    buf, extra_buf, rec = buffers = _record_buffers(block, len(controller.state_names))
+    buf, extra_buf, rec = buffers = record_buffers(block, len(controller.state_names))
     collect = _Collector(buffers, sinks, dt, n, keep)
     run = _run_compiled if engine == "compiled" else _run_python
     interrupted = _catch_sigint()
@@ -149,32 +147,6 @@ def _note_python_engine(name: str, why: str) -> None:
     if name not in _noted:
         _noted.add(name)
         sys.stderr.write(f"wipmj: controller {name!r} {why}; it runs on the Python engine\n")
-
-
-_LAYOUT = (("truth", 6), ("estimate", 6), ("reference", 6), ("tau_generalized", 2), ("tau_wheels", 2),
-           ("saturated", 2), ("lyapunov", 1))  # then ("estimates", k_state)  # fmt: skip
-_EXTRAS = (("sensors", SENSOR_SIZE), ("normal_forces", 2), ("qpos", 9), ("qvel", 8))
-
-
-def _record_buffers(n: int, k_state: int):
-    """(buf, extra_buf, rec) for n steps (one block): one flat row per step (a single numpy write)
-    and named column views. Without a sink that records the extras they stay NaN."""
-    buf = np.full((n, sum(w for _, w in _LAYOUT) + k_state), np.nan)
-    extra_buf = np.full((n, sum(w for _, w in _EXTRAS)), np.nan)
-    return buf, extra_buf, _views(buf, extra_buf, k_state)
-
-
-def _views(buf: np.ndarray, extra_buf: np.ndarray, k_state: int) -> dict:
-    """The named columns of the runner's row layout (engine.py writes the same layout)."""
-    rec, col = {}, 0
-    for name, w in (*_LAYOUT, ("estimates", k_state)):
-        rec[name] = buf[:, col] if name == "lyapunov" else buf[:, col : col + w]
-        col += w
-    col = 0
-    for name, w in _EXTRAS:
-        rec[name] = extra_buf[:, col : col + w]
-        col += w
-    return rec
 
 
 def _run_python(
@@ -304,7 +276,7 @@ def _run_compiled(
             status, stop = "interrupted", k
             break
         k1 = min(n, k + block)
-        code, at = comp.advance(k, k1, buf, extra_buf if record_every else _NO_EXTRAS)
+        code, at = comp.advance(k, k1, buf, extra_buf if record_every else NO_EXTRAS)
         if code:
             status, stop = ("diverged", "fell")[code - 1], at
             break
@@ -334,7 +306,7 @@ class _Collector:
         from wipmj.metrics import Running
 
         self.buf, self.extra_buf, self.rec = buffers
-        self.k_state = self.buf.shape[1] - sum(w for _, w in _LAYOUT)
+        self.k_state = self.buf.shape[1] - sum(w for _, w in LAYOUT)
         self.sinks = sinks
         self.running = Running(dt)
         self.every = max(1, math.ceil(n / keep)) if keep > 0 else 0
@@ -359,7 +331,7 @@ class _Collector:
     def arrays(self) -> tuple[np.ndarray, dict]:
         """(kept step indices, kept arrays by name) of the whole episode."""
         steps = np.arange(self.n_kept, dtype=np.int64) * max(self.every, 1)
-        return steps, _views(self.kept[0][: self.n_kept], self.kept[1][: self.n_kept], self.k_state)
+        return steps, views(self.kept[0][: self.n_kept], self.kept[1][: self.n_kept], self.k_state)
 
 
 def _finish(plant, controller, scenario, collect, status, stop, flushed, x, dt, error="") -> Episode:
