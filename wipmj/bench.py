@@ -62,7 +62,7 @@ def _replay(ep, plant) -> float:
     tau = np.ascontiguousarray(ep.tau_wheels)
     m, d = plant.model, plant.data
     t0 = time.perf_counter()
-    engine.replay(m._address, d._address, d.ctrl, plant.actuator_ids[0], plant.actuator_ids[1], tau)
+    engine.replay(m._address, d._address, d.ctrl, *plant.actuator_ids, tau)
     return len(tau) / (time.perf_counter() - t0)
 
 
@@ -87,14 +87,7 @@ def _batch(n: int, seconds: float, nthread: int, replay: bool = False) -> float:
     def go(job):
         plant, tau = job
         plant.reset(sc.zeta0, sc.zeta_dot0)
-        engine.replay(
-            plant.model._address,
-            plant.data._address,
-            plant.data.ctrl,
-            plant.actuator_ids[0],
-            plant.actuator_ids[1],
-            tau,
-        )
+        engine.replay(plant.model._address, plant.data._address, plant.data.ctrl, *plant.actuator_ids, tau)
         return len(tau)
 
     t0 = time.perf_counter()
@@ -158,9 +151,10 @@ def run(repeats: int = 3, seconds: float = 20.0, n_batch: int = 32, nthread: int
                 runs["plugin_compiled"].append(_episode("mujoco", seconds, controller=PLUGIN_COMPILED)[0])
                 runs["plugin_python"].append(_episode("mujoco", seconds, controller=PLUGIN_PYTHON)[0])
     med = {k: statistics.median(v) for k, v in runs.items() if v}
-    plugin = {}
-    if plugins:  # (outside a source tree these keys are null)
-        plugin = {"compiled": med["plugin_compiled"], "python": med["plugin_python"]}
+
+    def vs_builtin(key):  # null outside a source tree (no plugin episodes)
+        return med[key] / med["closed"] if key in med else None
+
     return {
         "raw_steps_per_s": med["raw"],
         "closed_loop_steps_per_s": med["closed"],
@@ -190,10 +184,10 @@ def run(repeats: int = 3, seconds: float = 20.0, n_batch: int = 32, nthread: int
         # A user's controller against the built-in paper law, both compiled (the plugin: a LawController,
         # examples/pd_compiled.py), and a plain protocol plugin on the Python engine (examples/pd_balancer.py).
         # null outside a source tree (no examples/).
-        "plugin_compiled_steps_per_s": plugin.get("compiled"),
-        "plugin_python_steps_per_s": plugin.get("python"),
-        "plugin_compiled_vs_builtin": plugin["compiled"] / med["closed"] if plugin else None,
-        "plugin_python_vs_builtin": plugin["python"] / med["closed"] if plugin else None,
+        "plugin_compiled_steps_per_s": med.get("plugin_compiled"),
+        "plugin_python_steps_per_s": med.get("plugin_python"),
+        "plugin_compiled_vs_builtin": vs_builtin("plugin_compiled"),
+        "plugin_python_vs_builtin": vs_builtin("plugin_python"),
         "settings": {
             "repeats": repeats,
             "episode_s": seconds,

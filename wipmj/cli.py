@@ -141,7 +141,7 @@ def cmd_run(args) -> int:
     print(metrics.format_summary(summary))
     interrupted = ep.status == "interrupted"
     if mcap_path:
-        print(f"log: {mcap_path}" + (" (interrupted: file finished properly)" if ep.status == "interrupted" else ""))
+        print(f"log: {mcap_path}" + (" (interrupted: file finished properly)" if interrupted else ""))
     if rrd_path:
         print(f"rerun recording: {rrd_path} (open with: rerun {rrd_path})")
     if json_path:

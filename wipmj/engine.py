@@ -113,7 +113,7 @@ def compile_law(controller):
             lines = [line.strip() for line in str(exc).splitlines() if line.strip()]
             said = [line for line in lines if not line.startswith("Failed in ")]  # past numba's pipeline header
             first = (said or lines or [type(exc).__name__])[0]
-            raise EngineError(f"controller {controller.name!r}: its law does not compile ({first})") from None
+            raise LawError(controller.name, first) from None
     return _compiled_laws[key]
 
 
@@ -142,6 +142,14 @@ def supports(controller) -> bool:
 
 class EngineError(ValueError):
     """A controller or plant the compiled engine cannot run."""
+
+
+class LawError(EngineError):
+    """A LawController's law that numba cannot compile; `reason` is numba's first line."""
+
+    def __init__(self, name: str, reason: str):
+        super().__init__(f"controller {name!r}: its law does not compile ({reason})")
+        self.reason = reason
 
 
 _TIME_OFFSET = None

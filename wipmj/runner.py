@@ -131,10 +131,10 @@ def _choose_engine(controller, engine: str) -> str:
     if isinstance(controller, LawController):
         try:
             compiled_engine.compile_law(controller)
-        except compiled_engine.EngineError as exc:
+        except compiled_engine.LawError as exc:
             if engine == "compiled":
                 raise
-            _note_python_engine(controller.name, f"has a law that does not compile ({str(exc).split('(', 1)[-1]}")
+            _note_python_engine(controller.name, f"has a law that does not compile ({exc.reason})")
             return "python"
     return "compiled"
 

@@ -18,6 +18,7 @@ def forget_episodes(out: Path) -> None:
 def validate(suite: str, out: Path, *, progress=sys.stderr, **options) -> dict:
     """validate.run_suite(suite, out, **options), a figure per case, gaps.png, report.json and report.md."""
     from wipmj import validate as suites
+    from wipmj.plants import PLANTS
     from wipmj.plots import plot_episodes, plot_gaps
 
     report = suites.run_suite(suite, out, progress=progress, **options)
@@ -25,7 +26,7 @@ def validate(suite: str, out: Path, *, progress=sys.stderr, **options) -> dict:
     figures = out / "figures"
     figures.mkdir(exist_ok=True)
     for case in report["cases"]:
-        eps = [(p, episodes.get(f"{case['name']}/{p}")) for p in ("mujoco", "full", "paper")]
+        eps = [(p, episodes.get(f"{case['name']}/{p}")) for p in PLANTS]
         eps = [(p, e) for p, e in eps if e is not None]
         if eps:
             name = case["name"].replace("/", "__") + ".png"

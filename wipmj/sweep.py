@@ -137,10 +137,7 @@ def _ask_identity(address: str, timeout: float) -> None:
         finally:
             comm.abort()
 
-    async def within():
-        await asyncio.wait_for(ask(), timeout)
-
-    asyncio.run(within())
+    asyncio.run(asyncio.wait_for(ask(), timeout))
 
 
 def make_executor(spec: str, jobs: int):
