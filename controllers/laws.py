@@ -222,5 +222,5 @@ def speed_filter(k_v, w_f, alpha_max, v_d, v, a, a_dot, a_ddot):
     """Outer speed loop (controllers/speed_loop.py): raw tilt command clip(k_v (v_d - v)) through a
     critically damped third-order filter; returns (a_dot, a_ddot, a_dddot)."""
     raw = min(alpha_max, max(-alpha_max, k_v * (v_d - v)))
-    a_dddot = w_f**3 * (raw - a) - 3 * w_f**2 * a_dot - 3 * w_f * a_ddot
+    a_dddot = w_f * (w_f * w_f) * (raw - a) - 3 * (w_f * w_f) * a_dot - 3 * w_f * a_ddot
     return a_dot, a_ddot, a_dddot

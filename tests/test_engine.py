@@ -1,4 +1,4 @@
-"""Two engines, one behaviour: the compiled loop (wipmj.engine) reproduces the Python reference loop."""
+"""One loop, two ways: the compiled loop (wipmj.engine) and its Python source give bit-identical episodes."""
 
 import dataclasses
 import math
@@ -36,12 +36,10 @@ def both(sc, controller, plant_name):
 
 
 def assert_same(a, b):
+    """Bit-identical episodes (NaN where the other has NaN), and the same summary."""
     assert (a.status, a.n) == (b.status, b.n)
     for field in FIELDS + EXTRAS:
-        x, y = getattr(a, field).astype(float), getattr(b, field).astype(float)
-        assert np.array_equal(np.isnan(x), np.isnan(y)), field
-        both_finite = ~np.isnan(x)
-        np.testing.assert_allclose(y[both_finite], x[both_finite], rtol=1e-9, atol=1e-12, err_msg=field)
+        assert np.array_equal(getattr(a, field), getattr(b, field), equal_nan=True), field
     sa, sb = metrics.summarize(a), metrics.summarize(b)
     assert sa.keys() == sb.keys()
     for key in ("status", "converged", "t_converge_s", "saturation_fraction"):
@@ -86,14 +84,18 @@ class _Custom:
         return Output((0.0, -200.0 * zeta[2] - 20.0 * zeta_dot[2]), np.zeros(0), 0.0)
 
 
-def test_a_controller_without_compiled_form_runs_on_the_python_engine():
-    sc = scenario.replace_duration(scenario.load("paper"), 0.2)
-    plant = plants.make_plant("full", None, sc)
-    assert not engine.supports(_Custom())
-    ep = run_episode(plant, _Custom(), sc)  # auto: the Python loop
-    assert ep.n == 200
-    with pytest.raises(engine.EngineError, match="cannot run compiled"):
-        run_episode(plant, _Custom(), sc, engine="compiled")
+def test_a_python_controller_runs_in_the_compiled_loop_as_in_the_python_one():
+    # The loop asks a controller without a compiled law for its output at each control tick.
+    sc = scenario.replace_duration(scenario.load("paper"), 0.5)
+    assert not engine.has_compiled_law(_Custom())
+    runs = [run_episode(plants.make_plant(p, None, sc), _Custom(), sc, sinks=[_Recorder()], engine=e)
+            for p in ("full", "mujoco") for e in ("auto", "python")]  # fmt: skip
+    assert_same(runs[0], runs[1])
+    assert_same(runs[2], runs[3])
+    assert runs[0].n == 500 and runs[0].status == "ok"
+    np.testing.assert_allclose(
+        runs[0].tau_generalized[:, 1], -200.0 * runs[0].estimate[:, 2] - 20.0 * runs[0].estimate[:, 5]
+    )
 
 
 class _NanState(_Custom):
@@ -109,14 +111,11 @@ class _NanState(_Custom):
         return Output(out.tau, np.array([math.nan if t >= 0.1 else 0.0]), 0.0)
 
 
-def test_a_state_that_turns_nan_ends_the_episode_diverged_and_the_fallback_is_noted_once(capsys):
+@pytest.mark.parametrize("engine_name", ["compiled", "python"])
+def test_a_state_that_turns_nan_ends_the_episode_diverged(engine_name):
     sc = scenario.replace_duration(scenario.load("paper"), 0.2)
-    plant = plants.make_plant("full", None, sc)
-    ep = run_episode(plant, _NanState(), sc)
+    ep = run_episode(plants.make_plant("full", None, sc), _NanState(), sc, engine=engine_name)
     assert ep.status == "diverged"
-    run_episode(plant, _NanState(), sc)
-    err = capsys.readouterr().err
-    assert err.count("controller 'nan-state' has no compiled form; it runs on the Python engine") == 1
 
 
 class _Raises(_Custom):
@@ -128,9 +127,10 @@ class _Raises(_Custom):
         return super().output(t, zeta, zeta_dot, ref, x)
 
 
-def test_a_controller_that_raises_ends_the_episode_there_with_the_reason():
+@pytest.mark.parametrize("engine_name", ["compiled", "python"])
+def test_a_controller_that_raises_ends_the_episode_there_with_the_reason(engine_name):
     sc = scenario.replace_duration(scenario.load("paper"), 0.3)
-    ep = run_episode(plants.make_plant("full", None, sc), _Raises(), sc)
+    ep = run_episode(plants.make_plant("full", None, sc), _Raises(), sc, engine=engine_name)
     assert (ep.status, ep.n) == ("error", 100) and ep.t_end_s == pytest.approx(0.1)
     assert ep.error == "raises at t = 0.100 s: RuntimeError: sensor fusion lost"
 
@@ -157,29 +157,27 @@ def _builtin(name, plant):
 def test_a_subclass_of_a_builtin_runs_its_own_output_under_every_engine(name):
     sc = scenario.replace_duration(scenario.load("paper"), 0.5)
     runs = {}
-    for label, engine_name in (("builtin", "auto"), ("auto", "auto"), ("python", "python")):
+    for label, engine_name in (("builtin", "auto"), ("compiled", "compiled"), ("python", "python")):
         plant = plants.make_plant("mujoco", None, sc)
         ctrl = _builtin(name, plant)
         if label != "builtin":
             ctrl.__class__ = _softer(type(ctrl))
         runs[label] = run_episode(plant, ctrl, sc, sinks=[_Recorder()], engine=engine_name)
-    assert_same(runs["python"], runs["auto"])  # auto ran the subclass's own law ...
-    n = min(runs["auto"].n, runs["builtin"].n)  # a constant external torque falls over before 0.5 s
-    assert not np.allclose(runs["auto"].tau_generalized[:n, 1], runs["builtin"].tau_generalized[:n, 1])  # not ours
-    with pytest.raises(engine.EngineError, match="cannot run compiled"):
-        run_episode(plants.make_plant("mujoco", None, sc), ctrl, sc, engine="compiled")
+    assert_same(runs["python"], runs["compiled"])  # the compiled loop asked the subclass's own output ...
+    n = min(runs["compiled"].n, runs["builtin"].n)  # a constant external torque falls over before 0.5 s
+    assert not np.allclose(runs["compiled"].tau_generalized[:n, 1], runs["builtin"].tau_generalized[:n, 1])  # not ours
 
 
 def test_a_builtin_with_a_method_replaced_on_the_instance_or_inside_a_wrapper_is_not_compiled():
     p = plants.make_plant("paper", None, scenario.load("paper")).params
     ctrl = catalog.make_controller("backstepping", p, {})
-    assert engine.supports(ctrl)
+    assert engine.has_compiled_law(ctrl)
     ctrl.output = lambda *args: None
-    assert not engine.supports(ctrl)
+    assert not engine.has_compiled_law(ctrl)
     speed = catalog.make_controller("backstepping-speed", p, {})
-    assert engine.supports(speed)
+    assert engine.has_compiled_law(speed)
     speed.inner.__class__ = _softer(AdaptiveBackstepping)
-    assert not engine.supports(speed)
+    assert not engine.has_compiled_law(speed)
 
 
 def _pi_law(p, x, x_dot, t, state, ref):
@@ -266,7 +264,7 @@ def test_a_law_controller_that_overrides_output_runs_its_own_code_on_python():
             return super().output(t, zeta, zeta_dot, ref, x)
 
     p = plants.make_plant("paper", None, scenario.load("paper")).params
-    assert engine.supports(_PiLaw(p)) and not engine.supports(OwnOutput(p))
+    assert engine.has_compiled_law(_PiLaw(p)) and not engine.has_compiled_law(OwnOutput(p))
 
 
 def _not_nopython(p, x, x_dot, t, state, ref):

@@ -6,10 +6,23 @@ import math
 import numpy as np
 import pytest
 
-from wipmj import rolling
-from wipmj.estimator import Estimator, estimate, nearest_turn
+from wipmj import engine, records, rolling
+from wipmj.estimator import estimate, nearest_turn
 
 R = 0.2
+
+
+class Estimator:
+    """The loop's estimate stage (engine.estimate), run as Python on one reading after another."""
+
+    def __init__(self, R: float, theta0: float = 0.0):
+        self.c = {"R": R, "theta0": theta0}
+        self.s = records.as_dict(records.new(records.STATE))
+
+    def update(self, y) -> tuple[tuple, tuple]:
+        engine.estimate(self.c, self.s, np.asarray(y, dtype=float))
+        e = self.s["estimate"].tolist()
+        return tuple(e[:3]), tuple(e[3:])
 
 
 def sensors(theta, alpha, omega, alpha_dot, phi=(0.0, 0.0), phi_dot=(0.0, 0.0)):

@@ -9,7 +9,6 @@ import pytest
 from controllers.base import Output
 from wipmj import batch, catalog, metrics, plants, scenario, validate
 from wipmj.assembly import episode_sinks
-from wipmj.faults import Faults
 from wipmj.mcaplog import read_log
 from wipmj.runner import run_episode
 
@@ -47,27 +46,6 @@ def test_a_dead_motor_is_a_clean_fall():
     ep = run("motor-dead", duration=12.0)  # the right motor dies at 5 s; the paper's law holds on for ~3.7 s
     assert ep.status == "fell" and 5.0 < ep.t_end_s < 12.0
     assert np.all(np.isfinite(ep.truth))
-
-
-def test_fault_mechanics():
-    f = Faults(
-        {
-            "sensor_fault": {"t_s": 1.0, "duration_s": 0.5, "mode": "freeze"},
-            "actuator_delay": {"periods": 2},
-            "motor_fault": {"t_s": 0.0, "wheel": "right", "torque_factor": 0.25},
-        },
-        dt=1e-3,
-    )
-    y0, y1 = [0.1] * 14, [0.2] * 14
-    assert f.sensors(0.5, y0) == y0
-    assert list(f.sensors(1.0, y0)) == y0 and list(f.sensors(1.2, y1)) == y0  # frozen at the fault's start
-    assert f.sensors(1.6, y1) == y1
-    assert [f.delayed(float(i), 0.0)[0] for i in range(1, 5)] == [0.0, 0.0, 1.0, 2.0]
-    assert f.motor_output(0.0, 4.0, 4.0) == (4.0, 1.0)
-    z = Faults({"sensor_fault": {"t_s": 0.0, "duration_s": 1.0, "mode": "zero"}}, 1e-3).sensors(0.1, y1)
-    assert z[3] == 1.0 and sum(z) == 1.0
-    b = Faults({"imu_bias_step": {"t_s": 1.0, "pitch_deg": 0.0, "gyro_rad_s": 0.5}}, 1e-3)
-    assert b.sensors(0.5, y0) == y0 and list(b.sensors(1.5, y0)[:3]) == [0.6, 0.6, 0.6]
 
 
 class NanAfter:

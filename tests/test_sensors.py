@@ -5,14 +5,41 @@ import math
 import numpy as np
 import pytest
 
-from wipmj import rolling, scenario, sensors, timeline
-from wipmj.faults import Faults, control_decimation
+from wipmj import engine, records, rolling, scenario, sensors, timeline
 from wipmj.sensors import SensorModel, SensorNoise
 
 
 def reading(theta=0.3, alpha=0.05, enc=(0.0123, -0.0123), rates=(1.5, -0.5), gyro=(0.01, 0.02, 0.03)):
     """A sensor vector of a body at heading theta, tilt alpha (quaternion by MuJoCo's own product)."""
     return np.array([*gyro, *rolling.quat_yaw_pitch_roll(theta, alpha), *enc, *rates, 0.0, 0.0, 9.81])
+
+
+class _Stages:
+    """The loop's own fault stages (wipmj/engine.py) on a scenario with these TOML tables, run as Python
+    step by step on a given reading: the settings and state records as the Python loop holds them."""
+
+    def __init__(self, tables: str, dt: float = 1e-3):
+        text = scenario.load("paper").source_text.replace("[reference]", tables + "\n[reference]")
+        sc = scenario.parse(text, "test")
+        tl = timeline.build(sc, dt)
+        self.c = {**records.as_dict(records.new(records.SETTINGS)), **engine.event_settings(sc, tl), "dt": dt}
+        self.s = records.as_dict(records.new(records.STATE))
+        self.sig = (np.zeros(sensors.SIZE), np.zeros(sensors.SIZE), np.zeros(3), np.zeros((self.c["delay"] + 1, 2)))
+
+    def sensors(self, k: int, y) -> np.ndarray:
+        """What the estimator gets at step k when the sensors read y."""
+        self.sig[0][:] = y
+        engine.sensor_faults(k, self.c, self.s, self.sig)
+        return self.sig[0].copy()
+
+    def motors(self, k: int, tau_l: float, tau_r: float) -> tuple:
+        self.s["wl"], self.s["wr"] = tau_l, tau_r
+        return engine.actuate(k, self.c, self.s)
+
+    def delayed(self, tau_l: float, tau_r: float) -> tuple:
+        self.s["wl"], self.s["wr"] = tau_l, tau_r
+        engine.delay(self.c, self.s, self.sig[3])
+        return self.s["wl"], self.s["wr"]
 
 
 def test_ideal_sensors_pass_the_reading_through_untouched():
@@ -70,41 +97,51 @@ def test_noise_has_the_stated_standard_deviation_on_the_stated_channels():
 
 
 def test_an_imu_bias_step_starts_at_its_time_with_its_gyro_and_pitch_offsets():
-    f = Faults({"imu_bias_step": {"t_s": 1.0, "pitch_deg": -3.0, "gyro_rad_s": 0.05}}, 1e-3)
+    f = _Stages("[imu_bias_step]\nt_s = 1.0\npitch_deg = -3.0\ngyro_rad_s = 0.05\n")
     y = reading()
-    assert f.sensors(0.999, y) is y
-    out = f.sensors(1.0, y)
+    np.testing.assert_array_equal(f.sensors(999, y), y)
+    out = f.sensors(1000, y)
     np.testing.assert_allclose(out[:3], y[:3] + 0.05, atol=1e-15)
     np.testing.assert_allclose(out[3:7], rolling.quat_yaw_pitch_roll(0.3, 0.05 - math.radians(3.0)), atol=1e-15)
     np.testing.assert_array_equal(out[7:], y[7:])
-    np.testing.assert_array_equal(y, reading())  # the plant's own reading is not changed
+    np.testing.assert_array_equal(f.sensors(9000, y), out)  # and on
 
 
 def test_a_sensor_dropout_lasts_its_duration():
-    f = Faults({"sensor_fault": {"t_s": 1.0, "duration_s": 0.5, "mode": "zero"}}, 1e-3)
+    f = _Stages('[sensor_fault]\nt_s = 1.0\nduration_s = 0.5\nmode = "zero"\n')
     y = reading()
-    assert f.sensors(0.99, y) is y and f.sensors(1.5, y) is y  # [t_s, t_s + duration)
-    out = f.sensors(1.0, y)
-    assert list(out) == [0.0, 0.0, 0.0, 1.0] + [0.0] * 10  # identity orientation, nothing else
+    np.testing.assert_array_equal(f.sensors(999, y), y)  # [t_s, t_s + duration)
+    np.testing.assert_array_equal(f.sensors(1500, y), y)
+    assert list(f.sensors(1000, y)) == list(f.sensors(1499, y)) == [0.0, 0.0, 0.0, 1.0] + [0.0] * 10
+
+
+def test_a_sensor_freeze_holds_the_reading_at_its_start():
+    f = _Stages('[sensor_fault]\nt_s = 1.0\nduration_s = 0.5\nmode = "freeze"\n')
+    first, later = reading(theta=0.3), reading(theta=0.9)
+    np.testing.assert_array_equal(f.sensors(1000, first), first)
+    np.testing.assert_array_equal(f.sensors(1200, later), first)
+    np.testing.assert_array_equal(f.sensors(1500, later), later)
 
 
 def test_a_weak_left_motor_scales_only_the_left_wheel_from_its_time():
-    f = Faults({"motor_fault": {"t_s": 2.0, "wheel": "left", "torque_factor": 0.5}}, 1e-3)
-    assert f.motor_output(1.999, 4.0, -6.0) == (4.0, -6.0)
-    assert f.motor_output(2.0, 4.0, -6.0) == f.motor_output(9.5, 4.0, -6.0) == (2.0, -6.0)  # and on
+    f = _Stages('[motor_fault]\nt_s = 2.0\nwheel = "left"\ntorque_factor = 0.5\n')
+    assert f.motors(1999, 4.0, -6.0) == (4.0, -6.0)
+    assert f.motors(2000, 4.0, -6.0) == f.motors(9500, 4.0, -6.0) == (2.0, -6.0)  # and on
 
 
 def test_an_actuator_delay_sends_zero_torque_until_its_first_command_arrives():
-    f = Faults({"actuator_delay": {"periods": 2}}, 1e-3)
+    f = _Stages("[actuator_delay]\nperiods = 2\n")
     assert [f.delayed(float(i), -float(i)) for i in range(1, 5)] == [(0.0, 0.0), (0.0, 0.0), (1.0, -1.0), (2.0, -2.0)]
 
 
 def test_a_rate_drop_lengthens_the_control_period():
     # 100 Hz control on a 1 ms step is every 10 steps; a drop to 20 Hz makes it every 50 steps;
     # a "drop" to 400 Hz cannot speed the controller up.
-    f = Faults({"rate_drop": {"t_s": 3.0, "control_rate_hz": 20.0}}, 1e-3)
-    assert f.decimation(2.99, 10) == 10 and f.decimation(3.0, 10) == f.decimation(7.5, 10) == 50
-    assert control_decimation(400.0, 1e-3, 10) == 10 and control_decimation(30.0, 1e-3, 10) == 33
+    f = _Stages("[run]\ncontrol_rate_hz = 100.0\n\n[rate_drop]\nt_s = 3.0\ncontrol_rate_hz = 20.0\n")
+    assert engine.control_period(2999, f.c) == 10
+    assert engine.control_period(3000, f.c) == engine.control_period(7500, f.c) == 50
+    assert _Stages("[run]\ncontrol_rate_hz = 100.0\n\n[rate_drop]\ncontrol_rate_hz = 400.0\n").c["rate_every"] == 10
+    assert timeline.control_period(30.0, 1e-3) == 33 and timeline.control_period(0.0, 1e-3) == 1
 
 
 def test_a_kick_starts_at_its_step_and_ends_after_its_duration():
@@ -136,6 +173,6 @@ def test_each_draw_goes_to_its_channel_with_its_sign():
 def test_a_pitch_error_of_exactly_one_radian_is_applied(rad):
     out = SensorModel(SensorNoise(pitch_bias_deg=math.degrees(rad))).corrupt(reading(theta=0.0, alpha=0.0))
     np.testing.assert_allclose(out[3:7], rolling.quat_yaw_pitch_roll(0.0, rad), atol=1e-15)
-    f = Faults({"imu_bias_step": {"t_s": 0.0, "pitch_deg": math.degrees(rad), "gyro_rad_s": 0.0}}, 1e-3)
-    stepped = f.sensors(0.0, reading(theta=0.0, alpha=0.0))
+    f = _Stages(f"[imu_bias_step]\nt_s = 0.0\npitch_deg = {math.degrees(rad)!r}\ngyro_rad_s = 0.0\n")
+    stepped = f.sensors(0, reading(theta=0.0, alpha=0.0))
     np.testing.assert_allclose(stepped[3:7], rolling.quat_yaw_pitch_roll(0.0, rad), atol=1e-15)

@@ -11,7 +11,8 @@ __version__ = "0.2.0"
 # Every module of ours that the compiled engine (wipmj/engine.py) imports at module level: their
 # functions and constants are compiled into it (tests/test_engine.py checks the list is complete).
 _COMPILED_SOURCES = (
-    "wipmj/engine.py", "wipmj/analytic.py", "wipmj/estimator.py", "wipmj/faults.py", "wipmj/mixer.py",
+    "wipmj/engine.py", "wipmj/records.py", "wipmj/episode.py",
+    "wipmj/analytic.py", "wipmj/estimator.py", "wipmj/faults.py", "wipmj/mixer.py",
     "wipmj/model.py", "wipmj/rolling.py", "wipmj/sensors.py", "wipmj/timeline.py", "controllers/__init__.py",
     "controllers/base.py", "controllers/backstepping.py", "wipmj/external.py", "controllers/laws.py",
     "controllers/lqr.py", "controllers/reference.py", "controllers/speed_loop.py",

@@ -111,15 +111,15 @@ def accel_terms(full, prm, alpha, omega, v, alpha_dot, tau_l, tau_r, force_forwa
     rel_r = h * omega + v / R - (alpha_dot if full else 0.0)
     drive_l, drive_r = tau_l - b * rel_l, tau_r - b * rel_r
     f_yaw = h * (drive_r - drive_l) - 2 * K * s * c * alpha_dot * omega + force_lateral * L * s
-    f_fwd = (drive_l + drive_r) / R + ML * s * alpha_dot**2 + force_forward
-    f_tilt = K * s * c * omega**2 + ML * g * s + force_forward * L * c
+    f_fwd = (drive_l + drive_r) / R + ML * s * alpha_dot * alpha_dot + force_forward
+    f_tilt = K * s * c * omega * omega + ML * g * s + force_forward * L * c
     m11, m23 = m11_0 + K * s * s, ML * c
     if full:
         f_yaw -= ML * s * v * omega
-        f_fwd += ML * s * omega**2
+        f_fwd += ML * s * omega * omega
         f_tilt -= drive_l + drive_r
         m11 += 2 * a * h * h
-        m22 += 2 * a / R**2
+        m22 += 2 * a / (R * R)
         m23 -= 2 * a / R
         m33 += 2 * a
     det = m22 * m33 - m23 * m23

@@ -1,12 +1,20 @@
-"""The compiled engine: runner.run_episode's loop in numba nopython code, block by block.
+"""The episode loop, written once, run two ways: compiled by numba, or as Python from the same source.
 
-The maths is not written here: the laws (controllers/laws.py), the estimator, sensor noise,
-faults, mixer and the analytic RK4 (wipmj/*.py) are the same functions the Python engine
-calls, compiled.  This module only orchestrates one physics step after another in the same
-order as runner.run_episode (tests/test_engine.py: same trajectories), and calls MuJoCo's
-mj_step2/mj_step1 from compiled code as external C symbols (../shared/PERF-NOTES.md), so the
-compiled functions are cached on disk.  Between blocks of BLOCK_S simulated seconds control
-returns to Python: sinks get their block, progress is reported, Ctrl-C is honoured.
+`run_block` steps an episode through stages in data-flow order — events, truth, sensors and faults,
+estimate, reference, control, mixer and adaptation, actuator, record, plant step — each a small
+function that numba compiles (`register_jitable`) and that runs as plain Python too. `Loop` is the
+engine's boundary: it takes documented inputs (plant, controller, scenario, timeline, law), checks
+them once, fills the settings record (wipmj/records.py) and calls `run_block` compiled, or its
+Python source (`compiled=False`: the readable reference, to step through in a debugger). Both give
+bit-identical episodes (tests/test_engine.py).
+
+The maths is not written here: the laws (controllers/laws.py), estimator, sensor noise, faults,
+mixer and analytic RK4 (wipmj/*.py) are the functions both ways call. A controller is a value: a
+built-in's law, a LawController's compiled law (`law_fn`), or a Python controller whose output the
+loop asks for at each control tick (it returns to `Loop`, which calls the controller and resumes).
+MuJoCo's mj_step2/mj_step1 are called as external C symbols from compiled code and through ctypes
+from Python (../shared/PERF-NOTES.md). Between blocks of BLOCK_S simulated seconds control returns
+to Python: sinks get their block, progress is reported, Ctrl-C is honoured.
 """
 
 from __future__ import annotations
@@ -22,65 +30,469 @@ import numba
 import numpy as np
 from llvmlite import binding as llvm
 from numba import types
+from numba.extending import overload, register_jitable
 
 from controllers import laws
 from controllers.backstepping import AdaptiveBackstepping
 from controllers.base import LawController
 from controllers.lqr import Lqr
+from controllers.reference import Reference
 from controllers.speed_loop import SpeedLoop
-from wipmj import analytic, estimator, faults, mixer, rolling, sensors, timeline
+from wipmj import analytic, estimator, faults, mixer, records, rolling, sensors, timeline
 from wipmj.external import ExternalTorques
+from wipmj.records import (
+    CTRL_BACKSTEPPING,
+    CTRL_EXTERNAL,
+    CTRL_LAW,
+    CTRL_LQR,
+    CTRL_PYTHON,
+    EXTRA_NORMALS,
+    EXTRA_QPOS,
+    EXTRA_QVEL,
+    EXTRA_SENSORS,
+    LAW_CODES,
+    PLANT_FULL,
+    PLANT_MUJOCO,
+    PLANT_PAPER,
+    ROW_ESTIMATE,
+    ROW_LYAPUNOV,
+    ROW_REFERENCE,
+    ROW_SATURATED,
+    ROW_STATE,
+    ROW_TAU,
+    ROW_TRUTH,
+    ROW_WHEELS,
+)  # fmt: skip
 from wipmj.sensors import SIZE as SENSOR_SIZE
 
 
-def _load_mujoco() -> None:
+def _libmujoco_path() -> str:
     path = os.path.join(os.path.dirname(mujoco.__file__), f"libmujoco.so.{mujoco.__version__}")
     if not os.path.exists(path):
         path = sorted(glob.glob(os.path.join(os.path.dirname(mujoco.__file__), "libmujoco.so*")))[0]
-    llvm.load_library_permanently(path)
+    return path
 
 
-_load_mujoco()
+llvm.load_library_permanently(_libmujoco_path())
 _STEP_SIG = types.void(types.voidptr, types.voidptr)
 mj_step1 = types.ExternalFunction("mj_step1", _STEP_SIG)
 mj_step2 = types.ExternalFunction("mj_step2", _STEP_SIG)
+_LIBMUJOCO = ctypes.CDLL(_libmujoco_path())
+for _fn in (_LIBMUJOCO.mj_step1, _LIBMUJOCO.mj_step2):
+    _fn.argtypes, _fn.restype = [ctypes.c_void_p, ctypes.c_void_p], None
 
-_paper_law = numba.njit(cache=True)(laws.paper_law)
-_weighted_law = numba.njit(cache=True)(laws.weighted_law)
-_full_law = numba.njit(cache=True)(laws.full_law)
-_lyapunov = numba.njit(cache=True)(laws.lyapunov)
-_lqr_law = numba.njit(cache=True)(laws.lqr_law)
-_speed_filter = numba.njit(cache=True)(laws.speed_filter)
 
-# Integer and float settings of an episode (indices into ip / fp).
-(I_PLANT, I_CTRL, I_LAW, I_SPEED, I_KSTATE, I_NADAPT, I_NHEAD, I_BOUNDS, I_FREEZE, I_ADAPT, I_IM11, I_IW) = range(12)
-(I_KPAY, I_KPUSH_ON, I_KPUSH_OFF, I_KKICK_ON, I_KKICK_OFF, I_KICK_LAT, I_SENS_MODE, I_BIAS, I_MOTOR) = range(12, 21)
-(I_MOTOR_LEFT, I_DELAY, I_RATE, I_BASE_DEC, I_IDEAL, I_COUNTS, I_RECORD_EVERY, I_BODY, I_ROOT_Q, I_ROOT_V) = range(
-    21, 31
-)
-I_WHEEL_Q, I_WHEEL_V, I_WHEEL_B, I_ACT = 31, 33, 35, 37  # pairs
-I_KPUSH_PERIOD = 39
-I_SLIP, I_SLIP_WHEEL = 40, 41
-N_IP = 42
-(F_DT, F_R, F_D, F_TAUMAX, F_FALL, F_TH0, F_THRATE, F_ALD, F_VD, F_C1, F_C2, F_C3, F_C4, F_LEAK, F_RADIUS) = range(15)
-(F_M11_0, F_K, F_A, F_ML, F_KV, F_WF, F_AMAX, F_LQR_M11, F_KP, F_KD, F_PAY, F_PUSH_F, F_KICK_F) = range(15, 28)
-(F_SENS_T, F_SENS_DUR, F_BIAS_T, F_BIAS_G, F_BIAS_P, F_MOTOR_T, F_MOTOR_F, F_RATE_T, F_RATE_HZ) = range(28, 37)
-(F_GB, F_GN, F_PB, F_PN, F_EN) = range(37, 42)
-F_SLIP_T, F_SLIP_DUR = 42, 43
-N_FP = 44
-PLANT_MUJOCO, PLANT_FULL, PLANT_PAPER = 0, 1, 2
-CTRL_BACKSTEPPING, CTRL_LQR, CTRL_EXTERNAL, CTRL_LAW = 0, 1, 2, 3
-LAW_CODES = {"paper": 0, "weighted": 1, "full": 2}
-# Loop state between blocks (st).
-(S_YAW_PREV, S_TURNS, S_S, S_V, S_EST_YAW, S_EST_TURNS, S_OFF_PHI, S_OFF_ALPHA, S_EST_INIT, S_TAU1, S_TAU2) = range(11)
-(S_WL, S_WR, S_SATL, S_SATR, S_LYAP, S_DEC, S_STEPDT, S_STEPS, S_HELD, S_FX0, S_FY0, S_FX1, S_FY1) = range(11, 24)
-(S_FORCE, S_LAT, S_QCOUNT, S_QHEAD, S_EXT_L, S_EXT_R) = range(24, 30)
-N_ST = 30
+def step_physics(madr, dadr) -> None:
+    """mj_step2 then mj_step1 on the MjModel and MjData at these addresses (sensors then describe the
+    new state, not the one before); as Python, through ctypes."""
+    _LIBMUJOCO.mj_step2(madr, dadr)
+    _LIBMUJOCO.mj_step1(madr, dadr)
 
+
+@overload(step_physics)
+def _step_physics_compiled(madr, dadr):
+    def impl(madr, dadr):
+        mj_step2(madr, dadr)
+        mj_step1(madr, dadr)
+
+    return impl
+
+
+# The built-in laws (controllers/ imports no numba): compiled where the loop calls them.
+for _law in (laws.paper_law, laws.weighted_law, laws.full_law, laws.lyapunov, laws.lqr_law, laws.speed_filter):
+    register_jitable(_law)
+
+# What run_block returns: the episode goes on (or is over), ended, or waits for a Python controller.
+RUNNING, DIVERGED, FELL, CONTROL, PROJECT = 0, 1, 2, 3, 4
+_BAD_WARNINGS = [int(w) for w in (mujoco.mjtWarning.mjWARN_BADQPOS, mujoco.mjtWarning.mjWARN_BADQVEL,
+                                  mujoco.mjtWarning.mjWARN_BADQACC)]  # fmt: skip
+W_BADQPOS, W_BADQVEL, W_BADQACC = _BAD_WARNINGS
+
+
+# ---- the stages of one step, in data-flow order --------------------------------------------------
+
+
+@register_jitable
+def apply_events(k, c, s, mj):
+    """Payload, push and kick on their steps (wipmj/timeline.py): a payload scales the body's mass
+    and inertia; a push or kick holds a force at the CoM, along the heading or to its left."""
+    madr, dadr, qpos, qvel, ctrl, sd, cols, xfrc, body_mass, body_inertia, cfrc, warnings = mj
+    mujoco_plant = c["plant"] == PLANT_MUJOCO
+    if k == c["payload_at"] and mujoco_plant:
+        b = c["body"]
+        body_mass[b] *= c["payload_factor"]
+        for j in range(3):
+            body_inertia[b, j] *= c["payload_factor"]
+    for kick in (False, True):
+        if kick:
+            edge = timeline.pulse(k, c["kick_on"], c["kick_off"], 0)
+        else:
+            edge = timeline.pulse(k, c["push_on"], c["push_off"], c["push_period"])
+        if edge == 0:
+            continue
+        force = (c["kick_n"] if kick else c["push_n"]) if edge > 0 else 0.0
+        lateral = kick and c["kick_lateral"] == 1
+        if mujoco_plant:
+            heading = (s["yaw_prev"] + s["turns"]) + (math.pi / 2 if lateral else 0.0)
+            f = s["kick_f"] if kick else s["push_f"]
+            f[0], f[1] = force * math.cos(heading), force * math.sin(heading)
+            xfrc[c["body"], 0] = s["push_f"][0] + s["kick_f"][0]
+            xfrc[c["body"], 1] = s["push_f"][1] + s["kick_f"][1]
+            xfrc[c["body"], 2] = 0.0
+        elif lateral:
+            s["lateral"] = force
+        else:
+            s["force"] = force
+
+
+@register_jitable
+def take_truth(c, s, mj, an):
+    """The ground truth zeta, zeta_dot into s["truth"]; DIVERGED (not finite, or MuJoCo reset its
+    state after a bad qpos/qvel/qacc warning), FELL (beyond the fall limit) or RUNNING."""
+    madr, dadr, qpos, qvel, ctrl, sd, cols, xfrc, body_mass, body_inertia, cfrc, warnings = mj
+    ax, axy, prm, prm_after = an
+    truth = s["truth"]
+    unstable = False
+    if c["plant"] == PLANT_MUJOCO:
+        rv = c["root_v"]
+        alpha = rolling.yaw_pitch(qpos[c["root_q"] + 3 : c["root_q"] + 7])[1]
+        truth[0], truth[1], truth[2] = s["yaw_prev"] + s["turns"], s["s"], alpha
+        truth[3] = -math.sin(alpha) * qvel[rv + 3] + math.cos(alpha) * qvel[rv + 5]
+        truth[4], truth[5] = s["v"], qvel[rv + 4]
+        bad = warnings[W_BADQPOS] + warnings[W_BADQVEL] + warnings[W_BADQACC]
+        unstable = bad != c["bad_warnings"]
+    else:
+        for j in range(6):
+            truth[j] = ax[j]
+    total = 0.0
+    for j in range(6):
+        total += truth[j]
+    if not math.isfinite(total) or unstable:
+        return DIVERGED
+    if abs(truth[2]) > c["fall_rad"]:
+        return FELL
+    return RUNNING
+
+
+@register_jitable
+def read_sensors(c, mj, an, y):
+    """The exact sensor vector y (wipmj/sensors.py layout): MuJoCo's sensordata, or the ideal rolling
+    robot's readings in the analytic state."""
+    madr, dadr, qpos, qvel, ctrl, sd, cols, xfrc, body_mass, body_inertia, cfrc, warnings = mj
+    if c["plant"] == PLANT_MUJOCO:
+        for j in range(SENSOR_SIZE):
+            y[j] = sd[cols[j]]
+    else:
+        analytic.rolling_sensors(c["R"], c["D"], an[0], y)
+
+
+@register_jitable
+def add_noise(c, y, normals):
+    """Sensor noise from six standard normal draws (sensors.corrupt), unless the sensors are ideal."""
+    if c["ideal"] == 0:
+        sensors.corrupt(
+            y, normals, c["gyro_bias"], c["gyro_noise"], c["pitch_bias_deg"], c["pitch_noise_deg"], c["counts"],
+            c["enc_noise"],
+        )  # fmt: skip
+
+
+@register_jitable
+def sensor_faults(k, c, s, sig):
+    """The sensor faults on y, in place, in their windows: IMU bias step, encoder slip, then dropout
+    (readings 0, identity orientation) or freeze (the reading at the window's start)."""
+    y, held, slip, queue = sig
+    if timeline.since(k, c["bias_on"]):
+        faults.imu_bias(y, c["bias_gyro"], c["bias_pitch_rad"])
+    if c["slip_on"] >= 0:
+        faults.encoder_slip(y, c["slip_wheel"], timeline.within(k, c["slip_on"], c["slip_off"]), slip)
+    if timeline.within(k, c["sensor_on"], c["sensor_off"]):
+        if c["sensor_zero"] == 1:
+            faults.dropout(y)
+        else:
+            if s["held"] == 0.0:
+                held[:] = y
+                s["held"] = 1.0
+            y[:] = held
+
+
+@register_jitable
+def estimate(c, s, y):
+    """zeta_hat, zeta_dot_hat into s["estimate"] (wipmj/estimator.py; offsets and the heading's turn
+    from the first reading)."""
+    if s["est_init"] == 0.0:
+        wrapped, a0 = rolling.yaw_pitch(y[3:7])
+        s["off_phi"], s["off_alpha"] = 0.5 * (y[7] + y[8]), a0
+        s["est_yaw"] = wrapped
+        s["est_turns"] = estimator.nearest_turn(wrapped, c["theta0"]) - wrapped
+        s["est_init"] = 1.0
+    wrapped, s_hat, a_hat, om_hat, v_hat, ad_hat = estimator.estimate(c["R"], y, s["off_phi"], s["off_alpha"])
+    s["est_turns"] = rolling.unwrap(s["est_yaw"], s["est_turns"], wrapped)
+    s["est_yaw"] = wrapped
+    e = s["estimate"]
+    e[0], e[1], e[2], e[3], e[4], e[5] = wrapped + s["est_turns"], s_hat, a_hat, om_hat, v_hat, ad_hat
+
+
+@register_jitable
+def reference(k, c, s):
+    """theta_d, alpha_d and their derivatives at t = k dt (controllers.reference.RampHeading)."""
+    th, al = s["th_ref"], s["al_ref"]
+    th[0], th[1], th[2], th[3] = c["theta0"] + c["theta_rate"] * (k * c["dt"]), c["theta_rate"], 0.0, 0.0
+    al[0], al[1], al[2], al[3] = c["alpha_d"], 0.0, 0.0, 0.0
+
+
+@register_jitable
+def control_period(k, c):
+    """Physics steps per control update at step k (longer after a rate drop)."""
+    return c["rate_every"] if timeline.since(k, c["rate_on"]) else c["control_every"]
+
+
+@register_jitable
+def control(k, c, s, ctl, law_fn):
+    """The law's output into s["tau1"], s["tau2"], s["lyap"] and its dx/dt into ctl's x_dot (a built-in
+    law, a LawController's law_fn, or the torques set from outside)."""
+    x, x_dot, gains, x0, floor, inertia, true_state, lqr_k, lqr_p, law_p, law_state, law_ref = ctl
+    est = s["estimate"]
+    th_hat, a_hat, om_hat, v_hat, ad_hat = est[0], est[2], est[3], est[4], est[5]
+    th_ref, al_ref = s["th_ref"], s["al_ref"]
+    kind = c["ctrl"]
+    if kind == CTRL_EXTERNAL:  # wheel torques set from outside (wipmj/external.py)
+        tau1, tau2 = mixer.to_generalized(c["R"], c["D"], s["ext_l"], s["ext_r"])
+        lyap = 0.0
+    elif kind == CTRL_LAW and law_fn is not None:  # LawController.output's arguments, then its law
+        for j in range(6):
+            law_state[j] = s["estimate"][j]
+        for j in range(4):
+            law_ref[j], law_ref[4 + j] = th_ref[j], al_ref[j]
+        law_ref[8] = c["v_d"]
+        x_dot[:] = 0.0
+        tau1, tau2, lyap = law_fn(law_p, x, x_dot, k * c["dt"], law_state, law_ref)
+    elif kind == CTRL_LQR:
+        tau1, tau2, lyap = laws.lqr_law(
+            lqr_k, lqr_p, c["lqr_m11"], c["kp"], c["kd"], th_hat, om_hat, v_hat, a_hat, ad_hat, th_ref, al_ref,
+            c["v_d"],
+        )  # fmt: skip
+    else:  # CTRL_BACKSTEPPING (controllers/backstepping.py), under the speed loop if asked
+        n_in = c["n_adaptive"]
+        inner_al = np.zeros(4)
+        if c["speed_loop"] == 1:
+            fa, fad, fadd = laws.speed_filter(
+                c["k_v"], c["w_f"], c["alpha_max"], c["v_d"], v_hat, x[n_in], x[n_in + 1], x[n_in + 2]
+            )  # fmt: skip
+            inner_al[0], inner_al[1], inner_al[2], inner_al[3] = x[n_in], x[n_in + 1], x[n_in + 2], fadd
+            x_dot[n_in], x_dot[n_in + 1], x_dot[n_in + 2] = fa, fad, fadd
+        else:
+            inner_al[:] = al_ref
+        sa, ca = math.sin(a_hat), math.cos(a_hat)
+        c1, c2, c3, c4 = c["c1"], c["c2"], c["c3"], c["c4"]
+        law = c["law"]
+        if law == 0:
+            tau1, tau2, xd8, z = laws.paper_law(
+                c1, c2, c3, c4, gains, th_hat, om_hat, v_hat, a_hat, ad_hat, sa, ca, th_ref, inner_al, x
+            )  # fmt: skip
+            for j in range(8):
+                x_dot[j] = xd8[j]
+        elif law == 1:
+            tau1, tau2, xd8, z = laws.weighted_law(
+                c1, c2, c3, c4, gains, th_hat, om_hat, v_hat, a_hat, ad_hat, sa, ca, th_ref, inner_al, x
+            )  # fmt: skip
+            for j in range(8):
+                x_dot[j] = xd8[j]
+        else:
+            tau1, tau2, xd13, z = laws.full_law(
+                c1, c2, c3, c4, gains, th_hat, om_hat, v_hat, a_hat, ad_hat, sa, ca, th_ref, inner_al, x, c["radius"]
+            )  # fmt: skip
+            for j in range(13):
+                x_dot[j] = xd13[j]
+        if c["leakage"] != 0.0 and c["adapt"] == 1:  # sigma-modification (backstepping.py)
+            for j in range(n_in):
+                x_dot[j] -= c["leakage"] * (x[j] - x0[j])
+        m11 = c["m11_0"] + c["K"] * (math.sin(a_hat) * math.sin(a_hat))
+        if law == 2:
+            w = true_state[4] / ca - true_state[5] * ca
+        else:
+            w = c["m22m33"] / (c["m23"] * ca) - c["m23"] * ca
+        vh, vt = laws.lyapunov(
+            law == 0, z[0], z[1], z[2], z[3], x[:n_in], true_state, gains, c["n_heading"], m11, w, c["i_m11"],
+            c["i_w"],
+        )  # fmt: skip
+        lyap = 0.0 + vh + vt
+    s["tau1"], s["tau2"], s["lyap"] = tau1, tau2, lyap
+
+
+@register_jitable
+def mix_and_adapt(c, s, ctl, step_dt):
+    """Wheel torques from tau1, tau2 (mixer, saturation at the motor limit), then the controller's state
+    integrated over the control period (frozen under saturation if asked) and the built-ins' bounds."""
+    x, x_dot, gains, x0, floor, inertia, true_state, lqr_k, lqr_p, law_p, law_state, law_ref = ctl
+    wl, wr = mixer.to_wheels(c["R"], c["D"], s["tau1"], s["tau2"])
+    if c["ctrl"] == CTRL_EXTERNAL:  # exactly the torques given, not their round trip through tau1, tau2
+        wl, wr = s["ext_l"], s["ext_r"]
+    wl, wr, sl, sr = mixer.saturate(c["tau_max"], wl, wr)
+    n_in = c["n_adaptive"]
+    if c["k_state"]:
+        if c["freeze"] == 1 and (sl or sr):
+            for j in range(n_in):
+                x_dot[j] = 0.0
+        for j in range(c["k_state"]):
+            x[j] = x[j] + step_dt * x_dot[j]
+        if c["law"] == 2 and c["ctrl"] == CTRL_BACKSTEPPING:
+            x[n_in - 1] = max(x[n_in - 1], 0.0)
+        if c["bounds"] == 1:
+            for j in inertia:
+                x[j] = max(x[j], floor[j])
+    s["wl"], s["wr"], s["sat_l"], s["sat_r"] = wl, wr, sl, sr
+
+
+@register_jitable
+def delay(c, s, queue):
+    """The actuator delay: the command of `delay` control updates ago, zero before there is one."""
+    periods = c["delay"]
+    if periods == 0:
+        return
+    slot = int(s["q_head"])
+    queue[slot, 0], queue[slot, 1] = s["wl"], s["wr"]
+    s["q_head"] = (slot + 1) % (periods + 1)
+    s["q_count"] = min(s["q_count"] + 1, periods + 1)
+    if s["q_count"] > periods:
+        oldest = int(s["q_head"]) % (periods + 1)
+        s["wl"], s["wr"] = queue[oldest, 0], queue[oldest, 1]
+    else:
+        s["wl"], s["wr"] = 0.0, 0.0
+
+
+@register_jitable
+def actuate(k, c, s):
+    """The torques the wheels get: the held command, through a weak or dead motor from its step on."""
+    if timeline.since(k, c["motor_on"]):
+        return faults.motor_output(c["motor_left"] == 1, c["motor_factor"], s["wl"], s["wr"])
+    return s["wl"], s["wr"]
+
+
+@register_jitable
+def record(k, c, s, ctl, row, extra, i, y, mj, an, applied_l, applied_r):
+    """The step's row (episode.LAYOUT), and every record_every steps the extras (episode.EXTRAS) into
+    row i of extra."""
+    x = ctl[0]
+    for j in range(6):
+        row[ROW_TRUTH + j] = s["truth"][j]
+        row[ROW_ESTIMATE + j] = s["estimate"][j]
+    for j in range(3):
+        row[ROW_REFERENCE + j], row[ROW_REFERENCE + 3 + j] = s["th_ref"][j], s["al_ref"][j]
+    row[ROW_TAU], row[ROW_TAU + 1], row[ROW_WHEELS], row[ROW_WHEELS + 1] = s["tau1"], s["tau2"], applied_l, applied_r
+    row[ROW_SATURATED], row[ROW_SATURATED + 1], row[ROW_LYAPUNOV] = s["sat_l"], s["sat_r"], s["lyap"]
+    for j in range(c["k_state"]):
+        row[ROW_STATE + j] = x[j]
+    every = c["record_every"]
+    if not (every and k % every == 0):
+        return
+    madr, dadr, qpos, qvel, ctrl, sd, cols, xfrc, body_mass, body_inertia, cfrc, warnings = mj
+    e = extra[i]
+    for j in range(SENSOR_SIZE):
+        e[EXTRA_SENSORS + j] = y[j]
+    q, qd = EXTRA_QPOS, EXTRA_QVEL
+    if c["plant"] == PLANT_MUJOCO:
+        rq, rv = c["root_q"], c["root_v"]
+        e[EXTRA_NORMALS], e[EXTRA_NORMALS + 1] = cfrc[c["wheel_b"][0], 5], cfrc[c["wheel_b"][1], 5]
+        for j in range(7):
+            e[q + j] = qpos[rq + j]
+        e[q + 7], e[q + 8] = qpos[c["wheel_q"][0]], qpos[c["wheel_q"][1]]
+        for j in range(6):
+            e[qd + j] = qvel[rv + j]
+        e[qd + 6], e[qd + 7] = qvel[c["wheel_v"][0]], qvel[c["wheel_v"][1]]
+    else:  # the MuJoCo coordinates of the ideal rolling state (axle at height R, wheels as the encoders)
+        ax, axy = an[0], an[1]
+        ideal = np.zeros(SENSOR_SIZE)
+        analytic.rolling_sensors(c["R"], c["D"], ax, ideal)
+        e[EXTRA_NORMALS], e[EXTRA_NORMALS + 1] = np.nan, np.nan
+        e[q], e[q + 1], e[q + 2] = axy[0], axy[1], c["R"]
+        for j in range(4):
+            e[q + 3 + j] = ideal[3 + j]
+        e[q + 7], e[q + 8] = ideal[7], ideal[8]
+        e[qd], e[qd + 1], e[qd + 2] = ax[4] * math.cos(ax[0]), ax[4] * math.sin(ax[0]), 0.0
+        for j in range(3):
+            e[qd + 3 + j] = ideal[j]
+        e[qd + 6], e[qd + 7] = ideal[9], ideal[10]
+
+
+@register_jitable
+def step_plant(k, c, s, mj, an, applied_l, applied_r):
+    """One physics step with these wheel torques: MuJoCo (then its heading unwrapped and the distance s
+    integrated, trapezoid on the axle's forward speed), or the analytic model's RK4."""
+    madr, dadr, qpos, qvel, ctrl, sd, cols, xfrc, body_mass, body_inertia, cfrc, warnings = mj
+    dt = c["dt"]
+    if c["plant"] == PLANT_MUJOCO:
+        v0 = s["v"]
+        ctrl[c["act"][0]] = applied_l
+        ctrl[c["act"][1]] = applied_r
+        step_physics(madr, dadr)
+        rq, rv = c["root_q"], c["root_v"]
+        wrapped, alpha = rolling.yaw_pitch(qpos[rq + 3 : rq + 7])
+        v = math.cos(wrapped) * qvel[rv] + math.sin(wrapped) * qvel[rv + 1]
+        s["s"] += 0.5 * (v0 + v) * dt
+        s["v"] = v
+        s["turns"] = rolling.unwrap(s["yaw_prev"], s["turns"], wrapped)
+        s["yaw_prev"] = wrapped
+    else:
+        ax, axy, prm, prm_after = an
+        old = ax.copy()
+        coefficients = prm_after if 0 <= c["payload_at"] <= k else prm  # the payload event, from its step on
+        full = c["plant"] == PLANT_FULL
+        new = analytic.rk4_step(full, coefficients, old, applied_l, applied_r, s["force"], s["lateral"], dt)
+        ax[:] = new
+        for state in (old, new):
+            axy[0] += 0.5 * dt * state[4] * math.cos(state[0])
+            axy[1] += 0.5 * dt * state[4] * math.sin(state[0])
+
+
+def run_block(k0, k1, r0, cfg, state, ctl, sig, mj, an, normals, buf, extra, law_fn):
+    """Steps k0 .. k1-1 (row 0 of buf, extra and normals is step r0); (code, step): RUNNING at k1, or
+    DIVERGED / FELL at that step, or CONTROL / PROJECT: a Python controller's tick at that step, which
+    Loop answers before it runs on from there (state["phase"] says where the step resumes)."""
+    c, s = cfg[0], state[0]
+    y, held, slip, queue = sig
+    for k in range(k0, k1):
+        phase = s["phase"] if k == k0 else 0
+        s["phase"] = 0
+        python = c["ctrl"] == CTRL_PYTHON
+        if phase == 0:
+            apply_events(k, c, s, mj)
+            code = take_truth(c, s, mj, an)
+            if code != RUNNING:
+                return code, k
+            read_sensors(c, mj, an, y)
+            add_noise(c, y, normals[k - r0])
+            sensor_faults(k, c, s, sig)
+            estimate(c, s, y)
+            reference(k, c, s)
+        period = control_period(k, c)
+        if k % period == 0:
+            if phase == 0:
+                if python:
+                    s["phase"] = 1
+                    return CONTROL, k
+                control(k, c, s, ctl, law_fn)
+            if phase <= 1:
+                if not math.isfinite(s["tau1"] + s["tau2"]):  # a diverging controller
+                    return DIVERGED, k
+                mix_and_adapt(c, s, ctl, period * c["dt"])
+                if python and c["k_state"] > 0:
+                    s["phase"] = 2
+                    return PROJECT, k
+            delay(c, s, queue)
+        applied_l, applied_r = actuate(k, c, s)
+        record(k, c, s, ctl, buf[k - r0], extra, k - r0, y, mj, an, applied_l, applied_r)
+        step_plant(k, c, s, mj, an, applied_l, applied_r)
+    return RUNNING, k1
+
+
+_run_block_compiled = numba.njit(cache=True, nogil=True)(run_block)  # nogil: batch.run_batch runs threads
+
+
+# ---- the law as a value --------------------------------------------------------------------------
 
 # A LawController's law, compiled (controllers/base.py): the loop calls it through a function pointer
 # of this one type, so the loop is compiled once for every such law (and once with law_fn None, the
-# branch pruned, for the built-ins: typing a function pointer argument costs ~10 us per call).
+# branch pruned, for the other controllers: typing a function pointer argument costs ~10 us per call).
 LAW_SIGNATURE = types.UniTuple(types.float64, 3)(
     types.float64[::1], types.float64[::1], types.float64[::1], types.float64, types.float64[::1], types.float64[::1]
 )
@@ -102,7 +514,7 @@ def _law_key(law):
 
 
 def compile_law(controller):
-    """The compiled form of a LawController's law; EngineError naming the controller and numba's first
+    """The compiled form of a LawController's law; LawError naming the controller and numba's first
     line if it does not compile in nopython mode with LAW_SIGNATURE."""
     law = type(controller).law
     key = _law_key(law)
@@ -117,19 +529,20 @@ def compile_law(controller):
     return _compiled_laws[key]
 
 
-# What the compiled loop does in a controller's place: a controller that brings its own runs on Python.
+# What the loop does in a built-in controller's place: one that brings its own runs as Python.
 _REPLACED_METHODS = ("output", "initial_state", "project")
 
 
-def _exactly(controller, types: tuple) -> bool:
+def _exactly(controller, kinds: tuple) -> bool:
     """Exactly one of these built-in types (not a subclass), no replaced method set on the instance."""
-    return type(controller) in types and not any(name in vars(controller) for name in _REPLACED_METHODS)
+    return type(controller) in kinds and not any(name in vars(controller) for name in _REPLACED_METHODS)
 
 
-def supports(controller) -> bool:
-    """True for the built-in controllers whose law the compiled loop implements (exactly: a subclass,
-    a wrapper or a lookalike may change any of it, so it runs its own code on the Python engine),
-    and for a LawController that keeps LawController's output and project (the loop runs its law)."""
+def has_compiled_law(controller) -> bool:
+    """True for the built-in controllers whose law the loop implements (exactly: a subclass, a wrapper
+    or a lookalike may change any of it, so it runs its own code, as Python), and for a LawController
+    that keeps LawController's output and project (the loop runs its law); False for any other
+    controller, which the loop calls as Python at each control tick."""
     if isinstance(controller, LawController):
         return callable(type(controller).law) and all(
             getattr(type(controller), name) is getattr(LawController, name) and name not in vars(controller)
@@ -141,7 +554,7 @@ def supports(controller) -> bool:
 
 
 class EngineError(ValueError):
-    """A controller or plant the compiled engine cannot run."""
+    """An input the engine cannot run."""
 
 
 class LawError(EngineError):
@@ -152,448 +565,217 @@ class LawError(EngineError):
         self.reason = reason
 
 
-_TIME_OFFSET = None
+class ControllerError(Exception):
+    """A Python controller raised, or returned the wrong shapes, at a control tick (`step`)."""
 
-
-def _time_view(data: mujoco.MjData) -> np.ndarray:
-    """A one-element array aliasing MjData.time (the compiled loop reads MuJoCo's reset from it).
-
-    The struct's layout is not exposed to Python: with a distinctive value in data.time, the
-    struct is read in 512-byte steps from its start until the field is found (it is followed by
-    the struct's pointers, so nothing past the struct is read); a second value confirms it.
-    """
-    global _TIME_OFFSET
-    if _TIME_OFFSET is not None:
-        return np.ctypeslib.as_array((ctypes.c_double * 1).from_address(data._address + _TIME_OFFSET))
-    marker, check, chunk = 1234.5678125, 8765.4321875, 512
-    saved = data.time
-    data.time = marker
-    for start in range(0, 1 << 22, chunk):
-        words = np.frombuffer(ctypes.string_at(data._address + start, chunk), np.float64)
-        hits = np.flatnonzero(words == marker)
-        if len(hits):
-            address = data._address + start + 8 * int(hits[0])
-            view = np.ctypeslib.as_array((ctypes.c_double * 1).from_address(address))
-            data.time = check
-            if view[0] == check:
-                data.time = saved
-                _TIME_OFFSET = address - data._address  # the same for every MjData of this MuJoCo
-                return view
-            data.time = marker
-    data.time = saved
-    raise EngineError("cannot locate MjData.time in memory")
-
-
-@numba.njit(cache=True, nogil=True)  # nogil: batch.run_batch runs episodes on threads
-def _block(
-    k0, k1, ip, fp, st, x, gains, x0, floor, inertia, true_state, lqr_k, lqr_p, y, held, slip, normals, queue,
-    buf, extra, madr, dadr, qpos, qvel, ctrl, sd, cols, xfrc, body_mass, body_inertia, cfrc, sim_time,
-    ax, axy, prm, prm_after, law_fn, law_p, law_x_dot, law_state, law_ref,
-):  # fmt: skip
-    """Steps k0 .. k1-1; returns (status, stop): status 0 running/ok, 1 diverged, 2 fell (stop = that step)."""
-    dt, R, D = fp[F_DT], fp[F_R], fp[F_D]
-    plant = ip[I_PLANT]
-    full = plant == PLANT_FULL
-    k_state = ip[I_KSTATE]
-    th_ref = np.zeros(4)
-    al_ref = np.zeros(4)
-    inner_al = np.zeros(4)
-    x_dot = np.zeros(max(k_state, 1))
-    ideal = np.zeros(SENSOR_SIZE)
-    for k in range(k0, k1):
-        t = k * dt
-        # Scenario events (runner.run_episode's order): payload, push, kick.
-        if k == ip[I_KPAY]:
-            if plant == PLANT_MUJOCO:
-                b = ip[I_BODY]
-                body_mass[b] *= fp[F_PAY]
-                for j in range(3):
-                    body_inertia[b, j] *= fp[F_PAY]
-        for which in range(2):
-            if which == 0:
-                edge = timeline.pulse(k, ip[I_KPUSH_ON], ip[I_KPUSH_OFF], ip[I_KPUSH_PERIOD])
-            else:
-                edge = timeline.pulse(k, ip[I_KKICK_ON], ip[I_KKICK_OFF], 0)
-            if edge == 0:
-                continue
-            force = (fp[F_PUSH_F] if which == 0 else fp[F_KICK_F]) if edge > 0 else 0.0
-            lateral = which == 1 and ip[I_KICK_LAT] == 1
-            if plant == PLANT_MUJOCO:
-                heading = (st[S_YAW_PREV] + st[S_TURNS]) + (math.pi / 2 if lateral else 0.0)
-                slot = S_FX1 if lateral else S_FX0
-                st[slot], st[slot + 1] = force * math.cos(heading), force * math.sin(heading)
-                xfrc[ip[I_BODY], 0] = st[S_FX0] + st[S_FX1]
-                xfrc[ip[I_BODY], 1] = st[S_FY0] + st[S_FY1]
-                xfrc[ip[I_BODY], 2] = 0.0
-            elif lateral:
-                st[S_LAT] = force
-            else:
-                st[S_FORCE] = force
-        # Truth, and the end of the episode.
-        if plant == PLANT_MUJOCO:
-            zeta0, zeta1, zeta2 = st[S_YAW_PREV] + st[S_TURNS], st[S_S], _pitch(qpos, ip[I_ROOT_Q])
-            rv = ip[I_ROOT_V]
-            zd0 = -math.sin(zeta2) * qvel[rv + 3] + math.cos(zeta2) * qvel[rv + 5]
-            zd1, zd2 = st[S_V], qvel[rv + 4]
-        else:
-            zeta0, zeta1, zeta2, zd0, zd1, zd2 = ax[0], ax[1], ax[2], ax[3], ax[4], ax[5]
-        total = 0.0 + zeta0 + zeta1 + zeta2 + zd0 + zd1 + zd2
-        unstable = plant == PLANT_MUJOCO and sim_time[0] < (st[S_STEPS] - 0.5) * dt
-        if not math.isfinite(total) or unstable:
-            return 1, k
-        if abs(zeta2) > fp[F_FALL]:
-            return 2, k
-        # Sensors, noise, faults.
-        if plant == PLANT_MUJOCO:
-            for j in range(SENSOR_SIZE):
-                y[j] = sd[cols[j]]
-        else:
-            analytic.rolling_sensors(R, D, ax, y)
-        if ip[I_IDEAL] == 0:
-            sensors.corrupt(
-                y, normals[k - k0], fp[F_GB], fp[F_GN], fp[F_PB], fp[F_PN], ip[I_COUNTS], fp[F_EN]
-            )  # fmt: skip
-        if ip[I_BIAS] == 1 and t >= fp[F_BIAS_T]:
-            faults.imu_bias(y, fp[F_BIAS_G], fp[F_BIAS_P])
-        if ip[I_SLIP] == 1:
-            faults.encoder_slip(y, ip[I_SLIP_WHEEL], fp[F_SLIP_T] <= t < fp[F_SLIP_T] + fp[F_SLIP_DUR], slip)
-        mode = ip[I_SENS_MODE]
-        if mode != 0 and fp[F_SENS_T] <= t < fp[F_SENS_T] + fp[F_SENS_DUR]:
-            if mode == 2:
-                faults.dropout(y)
-            else:
-                if st[S_HELD] == 0.0:
-                    held[:] = y
-                    st[S_HELD] = 1.0
-                y[:] = held
-        if ip[I_RATE] == 1:
-            dec = faults.control_decimation(fp[F_RATE_HZ], dt, ip[I_BASE_DEC]) if t >= fp[F_RATE_T] else ip[I_BASE_DEC]
-            st[S_DEC] = dec
-            st[S_STEPDT] = dec * dt
-        # Estimator.
-        if st[S_EST_INIT] == 0.0:
-            wrapped, a0 = rolling.yaw_pitch(y[3:7])
-            st[S_OFF_PHI], st[S_OFF_ALPHA] = 0.5 * (y[7] + y[8]), a0
-            st[S_EST_YAW] = wrapped
-            st[S_EST_TURNS] = estimator.nearest_turn(wrapped, fp[F_TH0]) - wrapped
-            st[S_EST_INIT] = 1.0
-        wrapped, s_hat, a_hat, om_hat, v_hat, ad_hat = estimator.estimate(R, y, st[S_OFF_PHI], st[S_OFF_ALPHA])
-        st[S_EST_TURNS] = rolling.unwrap(st[S_EST_YAW], st[S_EST_TURNS], wrapped)
-        st[S_EST_YAW] = wrapped
-        th_hat = wrapped + st[S_EST_TURNS]
-        # Reference (controllers.reference.RampHeading).
-        th_ref[0], th_ref[1], th_ref[2], th_ref[3] = fp[F_TH0] + fp[F_THRATE] * t, fp[F_THRATE], 0.0, 0.0
-        al_ref[0] = fp[F_ALD]
-        dec = int(st[S_DEC])
-        if k % dec == 0:
-            if ip[I_CTRL] == CTRL_EXTERNAL:  # wheel torques set from outside (wipmj/external.py)
-                tau1, tau2 = mixer.to_generalized(R, D, st[S_EXT_L], st[S_EXT_R])
-                lyap = 0.0
-            elif ip[I_CTRL] == CTRL_LAW and law_fn is not None:  # LawController.output's arguments, then its law
-                law_state[0], law_state[1], law_state[2] = th_hat, s_hat, a_hat
-                law_state[3], law_state[4], law_state[5] = om_hat, v_hat, ad_hat
-                for j in range(4):
-                    law_ref[j], law_ref[4 + j] = th_ref[j], al_ref[j]
-                law_ref[8] = fp[F_VD]
-                law_x_dot[:] = 0.0
-                tau1, tau2, lyap = law_fn(law_p, x, law_x_dot, t, law_state, law_ref)
-                for j in range(k_state):
-                    x_dot[j] = law_x_dot[j]
-            elif ip[I_CTRL] == CTRL_LQR:
-                tau1, tau2, lyap = _lqr_law(
-                    lqr_k, lqr_p, fp[F_LQR_M11], fp[F_KP], fp[F_KD], th_hat, om_hat, v_hat, a_hat, ad_hat,
-                    th_ref, al_ref, fp[F_VD],
-                )  # fmt: skip
-            else:
-                n_in = ip[I_NADAPT]
-                if ip[I_SPEED] == 1:
-                    fa, fad, fadd = _speed_filter(
-                        fp[F_KV], fp[F_WF], fp[F_AMAX], fp[F_VD], v_hat, x[n_in], x[n_in + 1], x[n_in + 2]
-                    )  # fmt: skip
-                    inner_al[0], inner_al[1], inner_al[2], inner_al[3] = x[n_in], x[n_in + 1], x[n_in + 2], fadd
-                    x_dot[n_in], x_dot[n_in + 1], x_dot[n_in + 2] = fa, fad, fadd
-                else:
-                    inner_al[:] = al_ref
-                sa, ca = math.sin(a_hat), math.cos(a_hat)
-                law = ip[I_LAW]
-                if law == 0:
-                    tau1, tau2, xd8, z = _paper_law(
-                        fp[F_C1], fp[F_C2], fp[F_C3], fp[F_C4], gains, th_hat, om_hat, v_hat, a_hat, ad_hat,
-                        sa, ca, th_ref, inner_al, x,
-                    )  # fmt: skip
-                    for j in range(8):
-                        x_dot[j] = xd8[j]
-                elif law == 1:
-                    tau1, tau2, xd8, z = _weighted_law(
-                        fp[F_C1], fp[F_C2], fp[F_C3], fp[F_C4], gains, th_hat, om_hat, v_hat, a_hat, ad_hat,
-                        sa, ca, th_ref, inner_al, x,
-                    )  # fmt: skip
-                    for j in range(8):
-                        x_dot[j] = xd8[j]
-                else:
-                    tau1, tau2, xd13, z = _full_law(
-                        fp[F_C1], fp[F_C2], fp[F_C3], fp[F_C4], gains, th_hat, om_hat, v_hat, a_hat, ad_hat,
-                        sa, ca, th_ref, inner_al, x, fp[F_RADIUS],
-                    )  # fmt: skip
-                    for j in range(13):
-                        x_dot[j] = xd13[j]
-                if fp[F_LEAK] != 0.0 and ip[I_ADAPT] == 1:
-                    for j in range(n_in):
-                        x_dot[j] -= fp[F_LEAK] * (x[j] - x0[j])
-                m11 = fp[F_M11_0] + fp[F_K] * np.sin(a_hat) ** 2
-                if law == 2:
-                    w = true_state[4] / np.cos(a_hat) - true_state[5] * np.cos(a_hat)
-                else:
-                    w = fp[F_A] / (fp[F_ML] * np.cos(a_hat)) - fp[F_ML] * np.cos(a_hat)
-                vh, vt = _lyapunov(
-                    law == 0, z[0], z[1], z[2], z[3], x[:n_in], true_state, gains, ip[I_NHEAD], m11, w,
-                    ip[I_IM11], ip[I_IW],
-                )  # fmt: skip
-                lyap = 0.0 + vh + vt
-            if not math.isfinite(tau1 + tau2):
-                return 1, k
-            st[S_TAU1], st[S_TAU2], st[S_LYAP] = tau1, tau2, lyap
-            wl, wr = mixer.to_wheels(R, D, tau1, tau2)
-            if ip[I_CTRL] == CTRL_EXTERNAL:  # exactly the torques given, not their round trip through tau1, tau2
-                wl, wr = st[S_EXT_L], st[S_EXT_R]
-            wl, wr, sl, sr = mixer.saturate(fp[F_TAUMAX], wl, wr)
-            if k_state:
-                if ip[I_FREEZE] == 1 and (sl or sr):
-                    for j in range(ip[I_NADAPT]):
-                        x_dot[j] = 0.0
-                for j in range(k_state):
-                    x[j] = x[j] + st[S_STEPDT] * x_dot[j]
-                n_in = ip[I_NADAPT]
-                if ip[I_LAW] == 2 and ip[I_CTRL] == CTRL_BACKSTEPPING:
-                    x[n_in - 1] = max(x[n_in - 1], 0.0)
-                if ip[I_BOUNDS] == 1:
-                    for j in inertia:
-                        x[j] = max(x[j], floor[j])
-            if ip[I_DELAY] > 0:  # the command of `periods` control updates ago, zero before there is one
-                periods = ip[I_DELAY]
-                slot = int(st[S_QHEAD])
-                queue[slot, 0], queue[slot, 1] = wl, wr
-                st[S_QHEAD] = (slot + 1) % (periods + 1)
-                st[S_QCOUNT] = min(st[S_QCOUNT] + 1, periods + 1)
-                if st[S_QCOUNT] > periods:
-                    oldest = int(st[S_QHEAD]) % (periods + 1)
-                    wl, wr = queue[oldest, 0], queue[oldest, 1]
-                else:
-                    wl, wr = 0.0, 0.0
-            st[S_WL], st[S_WR], st[S_SATL], st[S_SATR] = wl, wr, sl, sr
-        applied_l, applied_r = st[S_WL], st[S_WR]
-        if ip[I_MOTOR] == 1 and t >= fp[F_MOTOR_T]:
-            applied_l, applied_r = faults.motor_output(ip[I_MOTOR_LEFT] == 1, fp[F_MOTOR_F], applied_l, applied_r)
-        # Record (runner.run_episode's row layout).
-        row = buf[k - k0]  # the buffers hold one block
-        row[0], row[1], row[2], row[3], row[4], row[5] = zeta0, zeta1, zeta2, zd0, zd1, zd2
-        row[6], row[7], row[8], row[9], row[10], row[11] = th_hat, s_hat, a_hat, om_hat, v_hat, ad_hat
-        row[12], row[13], row[14], row[15], row[16], row[17] = th_ref[0], th_ref[1], th_ref[2], al_ref[0], 0.0, 0.0
-        row[18], row[19], row[20], row[21] = st[S_TAU1], st[S_TAU2], applied_l, applied_r
-        row[22], row[23], row[24] = st[S_SATL], st[S_SATR], st[S_LYAP]
-        for j in range(k_state):
-            row[25 + j] = x[j]
-        every = ip[I_RECORD_EVERY]
-        if every and k % every == 0:
-            e = extra[k - k0]
-            for j in range(SENSOR_SIZE):
-                e[j] = y[j]
-            if plant == PLANT_MUJOCO:
-                rq = ip[I_ROOT_Q]
-                e[14], e[15] = cfrc[ip[I_WHEEL_B], 5], cfrc[ip[I_WHEEL_B + 1], 5]
-                for j in range(7):
-                    e[16 + j] = qpos[rq + j]
-                e[23], e[24] = qpos[ip[I_WHEEL_Q]], qpos[ip[I_WHEEL_Q + 1]]
-                for j in range(6):
-                    e[25 + j] = qvel[ip[I_ROOT_V] + j]
-                e[31], e[32] = qvel[ip[I_WHEEL_V]], qvel[ip[I_WHEEL_V + 1]]
-            else:  # AnalyticPlant.generalized: the MuJoCo coordinates of the ideal rolling state
-                analytic.rolling_sensors(R, D, ax, ideal)
-                e[14], e[15] = np.nan, np.nan
-                e[16], e[17], e[18] = axy[0], axy[1], R
-                for j in range(4):
-                    e[19 + j] = ideal[3 + j]
-                e[23], e[24] = ideal[7], ideal[8]
-                e[25], e[26], e[27] = ax[4] * math.cos(ax[0]), ax[4] * math.sin(ax[0]), 0.0
-                for j in range(3):
-                    e[28 + j] = ideal[j]
-                e[31], e[32] = ideal[9], ideal[10]
-        # Step the plant.
-        if plant == PLANT_MUJOCO:
-            v0 = st[S_V]
-            ctrl[ip[I_ACT]] = applied_l
-            ctrl[ip[I_ACT + 1]] = applied_r
-            mj_step2(madr, dadr)
-            mj_step1(madr, dadr)
-            st[S_STEPS] += 1.0
-            rq, rv = ip[I_ROOT_Q], ip[I_ROOT_V]
-            wrapped, alpha = rolling.yaw_pitch(qpos[rq + 3 : rq + 7])
-            v = math.cos(wrapped) * qvel[rv] + math.sin(wrapped) * qvel[rv + 1]
-            st[S_S] += 0.5 * (v0 + v) * dt
-            st[S_V] = v
-            st[S_TURNS] = rolling.unwrap(st[S_YAW_PREV], st[S_TURNS], wrapped)
-            st[S_YAW_PREV] = wrapped
-        else:
-            old = ax.copy()
-            coefficients = prm_after if 0 <= ip[I_KPAY] <= k else prm  # the payload event, from its step on
-            new = analytic.rk4_step(full, coefficients, old, applied_l, applied_r, st[S_FORCE], st[S_LAT], dt)
-            ax[:] = new
-            for state in (old, new):
-                axy[0] += 0.5 * dt * state[4] * math.cos(state[0])
-                axy[1] += 0.5 * dt * state[4] * math.sin(state[0])
-    return 0, k1
-
-
-@numba.njit(cache=True)
-def _pitch(qpos, rq):
-    return rolling.yaw_pitch(qpos[rq + 3 : rq + 7])[1]
+    def __init__(self, message: str, step: int):
+        super().__init__(message)
+        self.step = step
 
 
 _announced = False
 
 
 def _announce_compilation() -> None:
-    """Say once per process, on stderr, when the engine is compiled rather than loaded from the cache."""
+    """Say once per process, on stderr, when the loop is compiled rather than loaded from the cache."""
     global _announced
     cache = os.environ.get("NUMBA_CACHE_DIR", "")
-    if not _announced and not glob.glob(os.path.join(cache, "**", "engine*_block*.nbi"), recursive=True):
+    if not _announced and not glob.glob(os.path.join(cache, "**", "engine*run_block*.nbi"), recursive=True):
         sys.stderr.write("wipmj: compiling the simulation engine (once after install or upgrade, ~10 s) ...\n")
         sys.stderr.flush()
     _announced = True
 
 
-class Compiled:
-    """One episode's settings and state for the compiled loop (built by runner.run_episode)."""
+# ---- the engine's boundary -----------------------------------------------------------------------
 
-    def __init__(
-        self, plant, controller, scenario, mixer_params, decimation, record_every, sensor_model, fault_set, events
-    ):
+
+def event_settings(scenario, tl) -> dict:
+    """The settings of the scenario's events and faults: their steps (the timeline) and magnitudes."""
+    f = scenario.faults
+    c = {"payload_at": tl.payload, "push_on": tl.push_on, "push_off": tl.push_off, "push_period": tl.push_period,
+         "kick_on": tl.kick_on, "kick_off": tl.kick_off, "bias_on": tl.bias_on, "slip_on": tl.slip_on,
+         "slip_off": tl.slip_off, "sensor_on": tl.sensor_on, "sensor_off": tl.sensor_off,
+         "motor_on": tl.motor_on, "rate_on": tl.rate_on, "control_every": tl.control_every,
+         "rate_every": tl.rate_every}  # fmt: skip
+    if scenario.payload:
+        c["payload_factor"] = scenario.payload["mass_factor"]
+    if scenario.push:
+        c["push_n"] = scenario.push["force_n"]
+    if f.get("kick"):
+        c["kick_n"], c["kick_lateral"] = f["kick"]["force_n"], int(f["kick"]["lateral"])
+    if f.get("imu_bias_step"):
+        c["bias_gyro"] = f["imu_bias_step"]["gyro_rad_s"]
+        c["bias_pitch_rad"] = math.radians(f["imu_bias_step"]["pitch_deg"])
+    if f.get("encoder_slip"):
+        c["slip_wheel"] = int(f["encoder_slip"]["wheel"] == "right")
+    if f.get("sensor_fault"):
+        c["sensor_zero"] = int(f["sensor_fault"]["mode"] == "zero")
+    if f.get("motor_fault"):
+        c["motor_left"] = int(f["motor_fault"]["wheel"] == "left")
+        c["motor_factor"] = f["motor_fault"]["torque_factor"]
+    c["delay"] = f["actuator_delay"]["periods"] if f.get("actuator_delay") else 0
+    return c
+
+
+class Loop:
+    """One episode's loop: its settings, state and arrays, run block by block compiled or as Python.
+
+    Inputs: the plant (MujocoPlant: its MjModel/MjData are stepped in place; AnalyticPlant: its state),
+    the controller, the scenario, its timeline (wipmj/timeline.py), the sensor model, record_every
+    (the extras every this many steps, 0 never) and compiled. The controller's law is a value: built-in,
+    a LawController's compiled law (compile_law), or Python, asked at each control tick.
+    """
+
+    def __init__(self, plant, controller, scenario, tl, sensor_model, record_every: int, compiled: bool = True):
         from wipmj import plants
 
-        _announce_compilation()
-
-        if not supports(controller):
-            raise EngineError(f"controller {controller.name!r} has no compiled form (use --engine python)")
-        p = plant.params
-        ip, fp, st = np.zeros(N_IP, np.int64), np.zeros(N_FP), np.zeros(N_ST)
-        fp[F_DT], (fp[F_R], fp[F_D], fp[F_TAUMAX]) = plant.dt, mixer_params
-        fp[F_FALL] = math.radians(scenario.run["fall_limit_deg"])
-        ref = scenario.reference
-        fp[F_TH0], fp[F_THRATE] = ref["theta0_rad"], ref["theta_rate_rad_s"]
-        fp[F_ALD], fp[F_VD] = math.radians(ref["alpha_deg"]), ref["v_d_m_s"]
-        ip[I_BASE_DEC] = decimation
-        st[S_DEC], st[S_STEPDT] = decimation, decimation * plant.dt
-        ip[I_RECORD_EVERY] = record_every
-        self.x = np.ascontiguousarray(controller.initial_state(), dtype=np.float64)
-        ip[I_KSTATE] = len(self.x)
-        inner = controller.inner if isinstance(controller, SpeedLoop) else controller
-        self.lqr_k, self.lqr_p = np.zeros(3), np.zeros((3, 3))
-        self.gains = self.x0 = self.floor = self.true_state = np.zeros(1)
-        self.inertia = np.zeros(0, np.int64)
-        self.law = (None, np.zeros(0), np.zeros(0), np.zeros(6), np.zeros(9))  # law, p, x_dot, state, ref
-        if isinstance(inner, LawController):
-            ip[I_CTRL] = CTRL_LAW
-            ip[I_NADAPT], ip[I_FREEZE] = controller.n_adaptive, controller.freeze_on_saturation
-            p_law = np.ascontiguousarray(controller.law_parameters(), dtype=np.float64)
-            self.law = (compile_law(controller), p_law, np.zeros(len(self.x)), np.zeros(6), np.zeros(9))
-        elif isinstance(inner, ExternalTorques):
-            ip[I_CTRL] = CTRL_EXTERNAL
-        elif isinstance(inner, Lqr):
-            ip[I_CTRL] = CTRL_LQR
-            self.lqr_k, self.lqr_p = inner.K.copy(), inner.P.copy()
-            fp[F_LQR_M11], fp[F_KP], fp[F_KD] = inner.m11, inner.config.kp_heading, inner.config.kd_heading
-        else:
-            cfg = inner.config
-            ip[I_LAW] = LAW_CODES[cfg.law]
-            ip[I_NADAPT], ip[I_NHEAD] = inner.n_adaptive, inner.n_heading
-            ip[I_BOUNDS], ip[I_FREEZE], ip[I_ADAPT] = cfg.bounds, controller.freeze_on_saturation, cfg.adapt
-            ip[I_IM11], ip[I_IW] = (-1, -1) if cfg.law == "full" else (2, 7)
-            fp[F_C1], fp[F_C2], fp[F_C3], fp[F_C4], fp[F_LEAK] = cfg.c1, cfg.c2, cfg.c3, cfg.c4, cfg.leakage
-            ip_params = inner.params
-            fp[F_RADIUS], fp[F_M11_0], fp[F_K] = ip_params.R, ip_params.m11_upright, ip_params.K
-            fp[F_A], fp[F_ML] = ip_params.m22 * ip_params.m33, ip_params.m23
-            self.gains, self.x0, self.floor = inner.gains.copy(), inner.x0.copy(), inner.floor.copy()
-            self.true_state = inner.true_state.copy()
-            self.inertia = np.array(inner.inertia_indices(), np.int64)
-            if isinstance(controller, SpeedLoop):
-                ip[I_SPEED] = 1
-                c = controller.config
-                fp[F_KV], fp[F_WF], fp[F_AMAX] = c.k_v, c.w_f, c.alpha_max
-        # Events (their steps from the timeline, as the Python loop has them) and faults.
-        ip[I_KPAY], ip[I_KPUSH_ON], ip[I_KPUSH_OFF] = events.payload, events.push_on, events.push_off
-        ip[I_KPUSH_PERIOD], ip[I_KKICK_ON], ip[I_KKICK_OFF] = events.push_period, events.kick_on, events.kick_off
-        if scenario.payload:
-            fp[F_PAY] = scenario.payload["mass_factor"]
-        if scenario.push:
-            fp[F_PUSH_F] = scenario.push["force_n"]
-        f = fault_set
-        if f.kick:
-            fp[F_KICK_F], ip[I_KICK_LAT] = f.kick["force_n"], f.kick["lateral"]
-        if f.sensor:
-            ip[I_SENS_MODE] = 2 if f.sensor["mode"] == "zero" else 1
-            fp[F_SENS_T], fp[F_SENS_DUR] = f.sensor["t_s"], f.sensor["duration_s"]
-        if f.bias:
-            ip[I_BIAS] = 1
-            fp[F_BIAS_T], fp[F_BIAS_G] = f.bias["t_s"], f.bias["gyro_rad_s"]
-            fp[F_BIAS_P] = math.radians(f.bias["pitch_deg"])
-        if f.slip:
-            ip[I_SLIP], ip[I_SLIP_WHEEL] = 1, f.slip["wheel"] == "right"
-            fp[F_SLIP_T], fp[F_SLIP_DUR] = f.slip["t_s"], f.slip["duration_s"]
-        self.slip = np.zeros(3)
-        if f.motor:
-            ip[I_MOTOR], ip[I_MOTOR_LEFT] = 1, f.motor["wheel"] == "left"
-            fp[F_MOTOR_T], fp[F_MOTOR_F] = f.motor["t_s"], f.motor["torque_factor"]
-        ip[I_DELAY] = f.delay
-        if f.rate:
-            ip[I_RATE], fp[F_RATE_T], fp[F_RATE_HZ] = 1, f.rate["t_s"], f.rate["control_rate_hz"]
-        self.queue = np.zeros((f.delay + 1, 2))
-        # Sensor noise: the same stream of normal draws as SensorModel.corrupt, drawn block by block.
+        self.compiled = compiled
+        if compiled:
+            _announce_compilation()
+        self.controller = controller
         self.sensor_model = sensor_model
-        ip[I_IDEAL] = sensor_model.ideal
-        ip[I_COUNTS] = sensor_model.noise.encoder_counts_per_rev
-        fp[F_GB], fp[F_GN], fp[F_PB], fp[F_PN], _, fp[F_EN] = sensor_model.parameters()
-        # The plant.
-        self.y, self.held = np.zeros(SENSOR_SIZE), np.zeros(SENSOR_SIZE)
-        # Placeholders for the MuJoCo arrays an analytic plant has not, each as wide as a row of
-        # the real one (xfrc_applied, body_inertia, cfrc_ext): no index the loop uses falls outside.
-        empty2, empty1 = np.zeros((1, 6)), np.zeros(1)
+        self.dt = dt = plant.dt
+        p = plant.params
+        c = {"dt": dt, "R": p.R, "D": p.D, "tau_max": p.tau_max, "record_every": record_every}
+        c["fall_rad"] = math.radians(scenario.run["fall_limit_deg"])
+        ref = scenario.reference
+        c["theta0"], c["theta_rate"] = ref["theta0_rad"], ref["theta_rate_rad_s"]
+        c["alpha_d"], c["v_d"] = math.radians(ref["alpha_deg"]), ref["v_d_m_s"]
+        c.update(event_settings(scenario, tl))
+        self.x = np.ascontiguousarray(controller.initial_state(), dtype=np.float64).copy()
+        c["k_state"] = len(self.x)
+        self.law_fn = None
+        law_p = np.zeros(0)
+        c.update(self._controller(controller, law_p))
+        if c["ctrl"] == CTRL_LAW:
+            law_p = np.ascontiguousarray(controller.law_parameters(), dtype=np.float64)
+            self.law_fn = compile_law(controller) if compiled else type(controller).law
+        inner = controller.inner if isinstance(controller, SpeedLoop) else controller
+        gains = x0 = floor = true_state = np.zeros(1)
+        inertia = np.zeros(0, np.int64)
+        lqr_k, lqr_p = np.zeros(3), np.zeros((3, 3))
+        if c["ctrl"] == CTRL_BACKSTEPPING:
+            gains, x0, floor = inner.gains.copy(), inner.x0.copy(), inner.floor.copy()
+            true_state, inertia = inner.true_state.copy(), np.array(inner.inertia_indices(), np.int64)
+        elif c["ctrl"] == CTRL_LQR:
+            lqr_k, lqr_p = inner.K.copy(), inner.P.copy()
+        self.x_dot = np.zeros(len(self.x))
+        self.ctl = (self.x, self.x_dot, gains, x0, floor, inertia, true_state, lqr_k, lqr_p, law_p, np.zeros(6),
+                    np.zeros(9))  # fmt: skip
+        # Sensor noise: the same stream of normal draws as SensorModel.corrupt, drawn block by block.
+        noise = sensor_model.noise
+        c["ideal"], c["counts"] = int(sensor_model.ideal), noise.encoder_counts_per_rev
+        c["gyro_bias"], c["gyro_noise"], c["pitch_bias_deg"], c["pitch_noise_deg"], _, c["enc_noise"] = (
+            sensor_model.parameters()
+        )
+        delay_periods = c["delay"]
+        self.sig = (np.zeros(SENSOR_SIZE), np.zeros(SENSOR_SIZE), np.zeros(3), np.zeros((delay_periods + 1, 2)))
+        s = records.as_dict(records.new(records.STATE))
         if isinstance(plant, plants.MujocoPlant):
             m, d = plant.model, plant.data
-            ip[I_PLANT], ip[I_BODY] = PLANT_MUJOCO, plant.body_id
-            ip[I_ROOT_Q], ip[I_ROOT_V] = plant.idx.root_qpos, plant.idx.root_dof
-            ip[I_WHEEL_Q : I_WHEEL_Q + 2] = plant.idx.wheel_qpos
-            ip[I_WHEEL_V : I_WHEEL_V + 2] = plant.idx.wheel_dof
-            ip[I_WHEEL_B : I_WHEEL_B + 2] = plant.wheel_body_ids
-            ip[I_ACT : I_ACT + 2] = plant.actuator_ids
-            st[S_YAW_PREV], st[S_TURNS], st[S_S], st[S_V], st[S_STEPS] = plant.loop_state()
-            self.mj = (m._address, d._address, d.qpos, d.qvel, d.ctrl, d.sensordata)
-            self.mj += (np.array(plant.sensor_columns, np.int64), d.xfrc_applied, m.body_mass, m.body_inertia)
-            self.mj += (d.cfrc_ext, _time_view(d))
-            self.analytic = (np.zeros(6), np.zeros(2), analytic.coefficients(p), analytic.coefficients(p))
-        else:
-            ip[I_PLANT] = PLANT_FULL if plant.variant == "full" else PLANT_PAPER
-            self.mj = (0, 0, empty1, empty1, empty1, empty1, np.zeros(1, np.int64), empty2, empty1, empty2)
-            self.mj += (empty2, empty1)
+            c["plant"], c["body"] = PLANT_MUJOCO, plant.body_id
+            c["root_q"], c["root_v"] = plant.idx.root_qpos, plant.idx.root_dof
+            c["wheel_q"], c["wheel_v"] = list(plant.idx.wheel_qpos), list(plant.idx.wheel_dof)
+            c["wheel_b"], c["act"] = list(plant.wheel_body_ids), list(plant.actuator_ids)
+            warnings = d.warning.number  # a view of MjData's warning counters
+            c["bad_warnings"] = int(warnings[W_BADQPOS] + warnings[W_BADQVEL] + warnings[W_BADQACC])
+            s["yaw_prev"], s["turns"], s["s"], s["v"] = plant.loop_state()
+            self.mj = (m._address, d._address, d.qpos, d.qvel, d.ctrl, d.sensordata,
+                       np.array(plant.sensor_columns, np.int64), d.xfrc_applied, m.body_mass, m.body_inertia,
+                       d.cfrc_ext, warnings)  # fmt: skip
+            self.an = (np.zeros(6), np.zeros(2), analytic.coefficients(p), analytic.coefficients(p))
+        elif isinstance(plant, plants.AnalyticPlant):
+            c["plant"] = PLANT_FULL if plant.variant == "full" else PLANT_PAPER
+            # Placeholders for the MuJoCo arrays, each as wide as a row of the real one: no index falls outside.
+            e1, e6 = np.zeros(1), np.zeros((1, 6))
+            warnings = np.zeros((8, 2), np.int32)[:, 1]  # strided, as MjData's view
+            self.mj = (0, 0, e1, e1, e1, e1, np.zeros(1, np.int64), e6, e1, e6, e6, warnings)
             after = plant.params
             if scenario.payload:
-                import dataclasses
+                after = plant.with_mass_scaled(scenario.payload["mass_factor"])
+            self.an = (plant.state, plant.xy, plant.coefficients, analytic.coefficients(after))
+        else:
+            raise EngineError(f"plant {type(plant).__name__!r}: expected a MujocoPlant or an AnalyticPlant")
+        cfg = records.from_dict(c, records.SETTINGS)  # checks every name against the record type
+        if compiled:
+            self.cfg, self.state, self._run = cfg, records.from_dict(s, records.STATE), _run_block_compiled
+        else:
+            self.cfg, self.state, self._run = [records.as_dict(cfg)], [s], run_block
 
-                k = scenario.payload["mass_factor"]
-                after = dataclasses.replace(p, M=p.M * k, Ixx=p.Ixx * k, Iyy=p.Iyy * k, Izz=p.Izz * k)
-            self.analytic = (plant.state, plant.xy, plant.coefficients, analytic.coefficients(after))
-        self.ip, self.fp, self.st = ip, fp, st
+    @staticmethod
+    def _controller(controller, law_p) -> dict:
+        """The controller's settings: which law runs, and its gains and sizes."""
+        n_adaptive, freeze = int(controller.n_adaptive), int(bool(controller.freeze_on_saturation))
+        c = {"n_adaptive": n_adaptive, "freeze": freeze}
+        if not has_compiled_law(controller):
+            return {**c, "ctrl": CTRL_PYTHON}
+        inner = controller.inner if isinstance(controller, SpeedLoop) else controller
+        if isinstance(inner, LawController):
+            return {**c, "ctrl": CTRL_LAW}
+        if isinstance(inner, ExternalTorques):
+            return {**c, "ctrl": CTRL_EXTERNAL}
+        if isinstance(inner, Lqr):
+            cfg = inner.config
+            return {**c, "ctrl": CTRL_LQR, "lqr_m11": inner.m11, "kp": cfg.kp_heading, "kd": cfg.kd_heading}
+        cfg, ip = inner.config, inner.params
+        c.update(ctrl=CTRL_BACKSTEPPING, law=LAW_CODES[cfg.law], n_adaptive=inner.n_adaptive,
+                 n_heading=inner.n_heading, bounds=int(cfg.bounds), adapt=int(cfg.adapt),
+                 c1=cfg.c1, c2=cfg.c2, c3=cfg.c3, c4=cfg.c4, leakage=cfg.leakage,
+                 radius=ip.R, m11_0=ip.m11_upright, K=ip.K, m22m33=ip.m22 * ip.m33, m23=ip.m23)  # fmt: skip
+        c["i_m11"], c["i_w"] = (-1, -1) if cfg.law == "full" else (2, 7)
+        if isinstance(controller, SpeedLoop):
+            sc = controller.config
+            c.update(speed_loop=1, k_v=sc.k_v, w_f=sc.w_f, alpha_max=sc.alpha_max)
+        return c
+
+    @property
+    def s(self):
+        """The loop's state record (readable and writable by name, s["tau1"]: records.STATE)."""
+        return self.state[0]
 
     def advance(self, k0: int, k1: int, buf: np.ndarray, extra: np.ndarray) -> tuple[int, int]:
-        """Run steps k0 .. k1-1; (status code, stop step)."""
-        if self.ip[I_IDEAL]:
-            normals = np.zeros((1, 6))
+        """Run steps k0 .. k1-1 into buf, extra (row 0 is step k0); (code, stop step): RUNNING at k1,
+        or DIVERGED / FELL there. ControllerError if a Python controller fails at a tick."""
+        if self.cfg[0]["ideal"]:
+            normals = np.zeros((k1 - k0, 6))
         else:
             normals = self.sensor_model.rng.standard_normal((k1 - k0, 6))
-        return _block(
-            k0, k1, self.ip, self.fp, self.st, self.x, self.gains, self.x0, self.floor, self.inertia,
-            self.true_state, self.lqr_k, self.lqr_p, self.y, self.held, self.slip, normals, self.queue, buf, extra,
-            *self.mj, *self.analytic, *self.law,
-        )  # fmt: skip
+        k = k0
+        while True:
+            code, k = self._run(
+                k, k1, k0, self.cfg, self.state, self.ctl, self.sig, self.mj, self.an, normals, buf, extra, self.law_fn
+            )  # fmt: skip
+            if code == CONTROL:
+                self._control(k)
+            elif code == PROJECT:
+                self.x[:] = self.controller.project(self.x.copy())
+            else:
+                return code, k
+
+    def _control(self, k: int) -> None:
+        """A Python controller's output at step k, into the state the loop resumes from."""
+        s, t = self.s, k * self.dt
+        est, th, al = s["estimate"], s["th_ref"], s["al_ref"]
+        ref = Reference(theta=tuple(th.tolist()), alpha=tuple(al.tolist()), v_d=float(self.cfg[0]["v_d"]))
+        try:
+            out = self.controller.output(t, tuple(est[:3].tolist()), tuple(est[3:].tolist()), ref, self.x.copy())
+            tau1, tau2, lyap = float(out.tau[0]), float(out.tau[1]), float(out.lyapunov)
+            if len(out.tau) != 2 or np.shape(out.x_dot) != np.shape(self.x):
+                raise ValueError(f"output tau of {len(out.tau)} values, x_dot of shape {np.shape(out.x_dot)}")
+        except Exception as exc:  # a user's controller failed: the episode ends here, with the reason
+            message = f"{self.controller.name} at t = {t:.3f} s: {type(exc).__name__}: {exc}"
+            raise ControllerError(message, k) from exc
+        s["tau1"], s["tau2"], s["lyap"] = tau1, tau2, lyap
+        self.x_dot[:] = out.x_dot
+
+    def set_external(self, tau_l: float, tau_r: float) -> None:
+        """The wheel torques [N m] an ExternalTorques controller applies from the next control update."""
+        self.s["ext_l"], self.s["ext_r"] = tau_l, tau_r
+
+    def plant_bookkeeping(self) -> tuple[float, float, float]:
+        """(previous yaw, turns, s) of a MuJoCo plant stepped here, for MujocoPlant.resume."""
+        s = self.s
+        return float(s["yaw_prev"]), float(s["turns"]), float(s["s"])
 
 
 @numba.njit(cache=True, nogil=True)
@@ -602,5 +784,4 @@ def replay(madr, dadr, ctrl, act_l, act_r, tau):
     for k in range(tau.shape[0]):
         ctrl[act_l] = tau[k, 0]
         ctrl[act_r] = tau[k, 1]
-        mj_step2(madr, dadr)
-        mj_step1(madr, dadr)
+        step_physics(madr, dadr)

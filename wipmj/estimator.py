@@ -14,7 +14,6 @@ import math
 
 from numba.extending import register_jitable
 
-from wipmj import rolling
 from wipmj.rolling import yaw_pitch
 
 
@@ -28,25 +27,6 @@ def estimate(R: float, y, offset_phi: float, offset_alpha: float):
     s = R * (mean_phi - offset_phi) + R * (alpha - offset_alpha)
     v = R * 0.5 * (y[9] + y[10]) + R * gy
     return theta_wrapped, s, alpha, -sa * gx + ca * gz, v, gy
-
-
-class Estimator:
-    """Stateful only for the yaw unwrap and the encoder/tilt offsets at reset."""
-
-    def __init__(self, R: float, theta0: float = 0.0):
-        """theta0: the heading the robot starts at, in the frame of the reference (as an AHRS is initialised)."""
-        self.R = R
-        self.theta0 = theta0
-        self._offset = None
-
-    def update(self, y) -> tuple[tuple, tuple]:
-        """(zeta, zeta_dot) from one sensor vector (sequence in the sensors.py layout)."""
-        if self._offset is None:
-            theta_wrapped, alpha = yaw_pitch(y[3:7])
-            self._offset = (0.5 * (y[7] + y[8]), alpha)
-            self._yaw = rolling.YawUnwrap(theta_wrapped, nearest_turn(theta_wrapped, self.theta0))
-        theta_wrapped, s, alpha, omega, v, alpha_dot = estimate(self.R, y, *self._offset)
-        return (self._yaw(theta_wrapped), s, alpha), (omega, v, alpha_dot)
 
 
 @register_jitable

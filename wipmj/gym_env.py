@@ -31,7 +31,7 @@ from wipmj import engine, plants
 from wipmj import scenario as scenarios
 from wipmj.episode import NO_EXTRAS, record_buffers
 from wipmj.external import ExternalTorques
-from wipmj.faults import Faults
+from wipmj.records import ROW_ESTIMATE, ROW_REFERENCE, ROW_TRUTH
 from wipmj.sensors import SensorModel
 from wipmj.timeline import build as build_timeline
 
@@ -90,10 +90,7 @@ class WheeledPendulumEnv(gymnasium.Env):
             self.plant.set_friction(sc.friction)
         p = self.plant.params
         ctrl = ExternalTorques(p.R, p.D)
-        self.comp = engine.Compiled(
-            self.plant, ctrl, sc, (p.R, p.D, p.tau_max), 1, 0, SensorModel(sc.sensors), Faults(sc.faults, self.dt),
-            build_timeline(sc, self.dt),
-        )  # fmt: skip
+        self.comp = engine.Loop(self.plant, ctrl, sc, build_timeline(sc, self.dt), SensorModel(sc.sensors), 0)
         self.k = 0
         self._set_torques(0.0, 0.0)
         self._advance(1)  # read the sensors once (at zero torque) for the first observation
@@ -106,7 +103,7 @@ class WheeledPendulumEnv(gymnasium.Env):
         self._set_torques(a[0], a[1])
         n, code = self._advance(min(self.frame_skip, self.n_steps - self.k))
         row = self.buf[max(n - 1, 0)]  # the last recorded step (none if the robot fell at once)
-        alpha, heading_err = row[2], row[0] - row[12]
+        alpha, heading_err = row[ROW_TRUTH + 2], row[ROW_TRUTH] - row[ROW_REFERENCE]
         effort = (a[0] / self.tau_max) ** 2 + (a[1] / self.tau_max) ** 2
         reward = 1.0 - TILT_WEIGHT * alpha**2 - HEADING_WEIGHT * heading_err**2 - EFFORT_WEIGHT * effort
         terminated = code != 0
@@ -115,7 +112,7 @@ class WheeledPendulumEnv(gymnasium.Env):
         return self._obs(max(n - 1, 0)), float(reward) if n else 0.0, terminated, truncated, info
 
     def _set_torques(self, tau_l: float, tau_r: float) -> None:
-        self.comp.st[engine.S_EXT_L], self.comp.st[engine.S_EXT_R] = tau_l, tau_r
+        self.comp.set_external(tau_l, tau_r)
 
     def _advance(self, steps: int) -> tuple[int, int]:
         """Run `steps` physics steps; (steps recorded, code: 0 running, 1 diverged, 2 fell)."""
@@ -126,8 +123,8 @@ class WheeledPendulumEnv(gymnasium.Env):
 
     def _obs(self, i: int) -> np.ndarray:
         r = self.buf[i]
-        # estimate (6), then theta_d, theta_d', theta_d'', alpha_d, alpha_d', alpha_d'' (runner's row layout)
-        return r[6:18].astype(np.float32)
+        # estimate (6), then theta_d, theta_d', theta_d'', alpha_d, alpha_d', alpha_d'' (episode.LAYOUT)
+        return r[ROW_ESTIMATE : ROW_REFERENCE + 6].astype(np.float32)
 
     def render(self):
         if self.render_mode != "rgb_array":

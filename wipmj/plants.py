@@ -33,32 +33,11 @@ class Plant(Protocol):
     def reset(self, zeta: np.ndarray, zeta_dot: np.ndarray) -> None:
         """Start a rolling state."""
 
-    def step(self, tau_l: float, tau_r: float) -> None:
-        """Advance one physics step with these wheel torques [N m]."""
-
-    def sensor_vector(self) -> np.ndarray:
-        """Exact sensor readings (sensors.py layout)."""
-
-    def truth(self) -> tuple[np.ndarray, np.ndarray]:
-        """Ground truth (zeta, zeta_dot)."""
-
-    def push(self, force_n: float, lateral: bool = False) -> None:
-        """Hold a horizontal force at the body CoM, along the heading or to its left (0 to release)."""
-
-    def unstable(self) -> bool:
-        """True once the simulator reports a numerical instability."""
-
     def scale_body_mass(self, factor: float) -> None:
         """Scale the pendulum's mass and inertia (a rider getting heavier)."""
 
     def set_friction(self, mu: float) -> None:
         """Wheel-ground friction coefficient (analytic plants assume rolling and ignore it)."""
-
-    def wheel_normal_forces(self) -> np.ndarray:
-        """Contact normal force per wheel [N] (NaN on analytic plants)."""
-
-    def generalized(self) -> tuple[np.ndarray, np.ndarray]:
-        """(qpos[9], qvel[8]) in MuJoCo's layout: free joint, then left and right wheel."""
 
 
 class MujocoPlant:
@@ -86,10 +65,10 @@ class MujocoPlant:
             mj_model.geom_friction[:, 0].copy(),
             self.params,
         )
-        self._forces = {False: (0.0, 0.0), True: (0.0, 0.0)}
         self._sink = self._static_sink_in()
         self._s = 0.0
         self._yaw = rolling.YawUnwrap()
+        self._v = 0.0
 
     def _static_sink_in(self) -> float:
         """Depth the wheels sink into the ground standing upright (so t = 0 has no drop)."""
@@ -104,76 +83,29 @@ class MujocoPlant:
         self.model.body_mass[self.body_id] = mass
         self.model.body_inertia[self.body_id] = inertia
         self.model.geom_friction[:, 0] = friction
-        self._forces = {False: (0.0, 0.0), True: (0.0, 0.0)}
         mujoco.mj_resetData(self.model, self.data)
         rolling.set_state(self.model, self.data, self.params, self.idx, zeta, zeta_dot, self.params.R - self._sink)
         mujoco.mj_forward(self.model, self.data)
         self._s = float(zeta[1])
-        self._steps = 0
         q = self.idx.root_qpos
         self._yaw = rolling.YawUnwrap(rolling.yaw_pitch_roll(self.data.qpos[q + 3 : q + 7])[0], float(zeta[0]))
         self._observe()
 
-    def step(self, tau_l: float, tau_r: float) -> None:
-        """mj_step2 then mj_step1: sensors always describe the current state, not the one before.
+    def loop_state(self) -> tuple[float, float, float, float]:
+        """(previous yaw [rad], turns [rad], s [m], v [m/s]): the bookkeeping the loop carries on from
+        (engine.Loop steps this plant's MjData in place)."""
+        return self._yaw.prev, self._yaw.turns, self._s, self._v
 
-        s integrates the axle's forward speed (trapezoid).
-        """
-        v0 = self._truth[1][1]
-        ctrl = self.data.ctrl
-        ctrl[self.actuator_ids[0]] = tau_l
-        ctrl[self.actuator_ids[1]] = tau_r
-        mujoco.mj_step2(self.model, self.data)
-        mujoco.mj_step1(self.model, self.data)
-        self._steps += 1
-        self._observe(v0)
-
-    def loop_state(self) -> tuple[float, float, float, float, int]:
-        """(previous yaw [rad], turns [rad], s [m], v [m/s], steps taken): the bookkeeping the compiled
-        loop carries on from (engine.Compiled), as step() would."""
-        return self._yaw.prev, self._yaw.turns, self._s, self._truth[1][1], self._steps
-
-    def resume(self, yaw_prev: float, turns: float, s: float, steps: int) -> None:
-        """Take the bookkeeping back from a compiled loop that stepped this plant's MjData in place."""
-        self._yaw.prev, self._yaw.turns, self._s, self._steps = yaw_prev, turns, s, steps
+    def resume(self, yaw_prev: float, turns: float, s: float) -> None:
+        """Take the bookkeeping back from a loop that stepped this plant's MjData in place."""
+        self._yaw.prev, self._yaw.turns, self._s = yaw_prev, turns, s
         self._observe()
 
-    def _observe(self, v_prev: float | None = None) -> None:
-        """Ground truth of the new state, computed once per step (heading unwrapped, s integrated)."""
+    def _observe(self) -> None:
+        """The axle's forward speed v in the current state."""
         q, r = self.idx.root_qpos, self.idx.root_dof
-        qpos = self.data.qpos[q : q + 7].tolist()
-        qvel = self.data.qvel[r : r + 6].tolist()
-        theta, alpha = rolling.yaw_pitch(qpos[3:7])
-        v = math.cos(theta) * qvel[0] + math.sin(theta) * qvel[1]
-        if v_prev is not None:
-            self._s += 0.5 * (v_prev + v) * self.dt
-        omega = -math.sin(alpha) * qvel[3] + math.cos(alpha) * qvel[5]
-        self._truth = ((self._yaw(theta), self._s, alpha), (omega, v, qvel[4]))
-
-    def sensor_vector(self) -> list[float]:
-        """Gyro, quaternion, encoders and accelerometer read by sensor name (sensors.py layout)."""
-        sd = self.data.sensordata.tolist()
-        return [sd[i] for i in self.sensor_columns]
-
-    def truth(self) -> tuple[tuple, tuple]:
-        """zeta, zeta_dot of the free body (heading unwrapped, s integrated)."""
-        return self._truth
-
-    def push(self, force_n: float, lateral: bool = False) -> None:
-        """xfrc_applied at the body CoM, along the current heading (or to its left); push and kick add up."""
-        theta = self._truth[0][0] + (math.pi / 2 if lateral else 0.0)
-        self._forces[lateral] = (force_n * math.cos(theta), force_n * math.sin(theta))
-        fx = self._forces[False][0] + self._forces[True][0]
-        fy = self._forces[False][1] + self._forces[True][1]
-        self.data.xfrc_applied[self.body_id, :3] = (fx, fy, 0.0)
-
-    def unstable(self) -> bool:
-        """MuJoCo reset the state after a bad qacc/qvel/qpos warning: its time jumped back.
-
-        (One attribute read per step. Non-finite controls never reach MuJoCo: the runner ends the
-        episode first, and infinite ones are clipped to the motor limit.)
-        """
-        return self.data.time < (self._steps - 0.5) * self.dt
+        theta = rolling.yaw_pitch(self.data.qpos[q + 3 : q + 7])[0]
+        self._v = math.cos(theta) * self.data.qvel[r] + math.sin(theta) * self.data.qvel[r + 1]
 
     def scale_body_mass(self, factor: float) -> None:
         """Scale body_mass and body_inertia of the pendulum in this plant's own model."""
@@ -185,18 +117,6 @@ class MujocoPlant:
         """Set the sliding friction of the ground and the wheel colliders (MuJoCo takes the max)."""
         self.model.geom_friction[self._friction_geoms, 0] = mu
         self.params = model.extract_params(self.model)
-
-    def generalized(self) -> tuple[np.ndarray, np.ndarray]:
-        """MuJoCo's qpos and qvel, reordered to the free-joint-then-wheels layout."""
-        i = self.idx
-        q = np.concatenate([self.data.qpos[i.root_qpos : i.root_qpos + 7], self.data.qpos[i.wheel_qpos]])
-        v = np.concatenate([self.data.qvel[i.root_dof : i.root_dof + 6], self.data.qvel[i.wheel_dof]])
-        return q, v
-
-    def wheel_normal_forces(self) -> np.ndarray:
-        """Vertical contact force on each wheel during the last step [N] (cfrc_ext, world z: the normal
-        force on flat ground; MuJoCo computes it because the model has an accelerometer)."""
-        return self.data.cfrc_ext[self.wheel_body_ids, 5].copy()
 
 
 class AnalyticPlant:
@@ -212,8 +132,6 @@ class AnalyticPlant:
         self.coefficients = analytic.coefficients(params)
         self.state = np.zeros(6)
         self.xy = np.zeros(2)
-        self._force = 0.0
-        self._lateral = 0.0
 
     def reset(self, zeta: np.ndarray, zeta_dot: np.ndarray) -> None:
         """State x = [zeta, zeta_dot]."""
@@ -221,62 +139,20 @@ class AnalyticPlant:
         self.xy = np.zeros(2)
         self.params = self._base_params  # undo payload and friction events of an earlier episode
         self.coefficients = analytic.coefficients(self.params)
-        self._force = 0.0
-        self._lateral = 0.0
 
-    def step(self, tau_l: float, tau_r: float) -> None:
-        """One RK4 step of length dt with the torques held (analytic.rk4_step)."""
-        x = self.state
-        self.state = analytic.rk4_step(
-            self.variant == "full", self.coefficients, x, tau_l, tau_r, self._force, self._lateral, self.dt
-        )
-        # Where the axle is on the floor (for the 3D views): trapezoid on v (cos theta, sin theta).
-        for state in (x, self.state):
-            self.xy += 0.5 * self.dt * state[4] * np.array([math.cos(state[0]), math.sin(state[0])])
-
-    def sensor_vector(self) -> np.ndarray:
-        """The sensors of the ideal rolling robot in this state (accelerometer left at zero)."""
-        y = np.empty(sensors.SIZE)
-        analytic.rolling_sensors(self.params.R, self.params.D, self.state, y)
-        return y
-
-    def truth(self) -> tuple[tuple, tuple]:
-        """The integrated state."""
-        x = self.state.tolist()
-        return tuple(x[:3]), tuple(x[3:])
-
-    def push(self, force_n: float, lateral: bool = False) -> None:
-        """Hold a force at the CoM: forward, or lateral, whose only generalized force is a yaw torque F L sin(alpha)."""
-        if lateral:
-            self._lateral = float(force_n)
-        else:
-            self._force = float(force_n)
-
-    def unstable(self) -> bool:
-        """RK4 blow-up shows as a non-finite state, which the runner checks itself."""
-        return False
+    def with_mass_scaled(self, factor: float) -> model.WipParams:
+        """These parameters with M and the pendulum inertias scaled (a payload)."""
+        p = self.params
+        return dataclasses.replace(p, M=p.M * factor, Ixx=p.Ixx * factor, Iyy=p.Iyy * factor, Izz=p.Izz * factor)
 
     def scale_body_mass(self, factor: float) -> None:
         """Scale M and the pendulum inertias."""
-        p = self.params
-        self.params = dataclasses.replace(p, M=p.M * factor, Ixx=p.Ixx * factor, Iyy=p.Iyy * factor, Izz=p.Izz * factor)
+        self.params = self.with_mass_scaled(factor)
         self.coefficients = analytic.coefficients(self.params)
 
     def set_friction(self, mu: float) -> None:
         """Recorded only: the analytic model assumes rolling without slip."""
         self.params = dataclasses.replace(self.params, mu=mu)
-
-    def generalized(self) -> tuple[np.ndarray, np.ndarray]:
-        """The MuJoCo coordinates of this rolling state (axle at height R, wheel angles as the encoders)."""
-        theta, v = self.state[0], self.state[4]
-        y = self.sensor_vector()
-        q = [self.xy[0], self.xy[1], self.params.R, *y[sensors.QUAT], *y[sensors.ENC_POS]]
-        qd = [v * math.cos(theta), v * math.sin(theta), 0.0, *y[sensors.GYRO], *y[sensors.ENC_VEL]]
-        return np.array(q), np.array(qd)
-
-    def wheel_normal_forces(self) -> np.ndarray:
-        """Not modelled."""
-        return np.full(2, np.nan)
 
 
 def with_obstacle(mj_model_path: str | Path | None, obstacle: dict, heading_rad: float) -> mujoco.MjModel:

@@ -1,4 +1,4 @@
-"""Episode runner: plant -> sensors -> estimator -> controller -> mixer -> plant.
+"""Episode runner: one episode of the loop (wipmj.engine), its blocks handed to the sinks.
 
 Each step is recorded into a buffer of one block (BLOCK_S of simulated time); nothing is encoded
 or logged inside the loop. At the end of each block the sinks get it, the running summary takes
@@ -17,15 +17,12 @@ import threading
 import numpy as np
 
 from controllers.base import LawController
+from wipmj.engine import DIVERGED, FELL, RUNNING, ControllerError, LawError, Loop, compile_law, has_compiled_law
 from wipmj.episode import LAYOUT, NO_EXTRAS, Episode, record_buffers, views
-from wipmj.estimator import Estimator
-from wipmj.faults import Faults
-from wipmj.mixer import Mixer
 from wipmj.plants import MujocoPlant, Plant
-from wipmj.scenario import Scenario, reference_trajectory
+from wipmj.scenario import Scenario
 from wipmj.sensors import SensorModel
 from wipmj.timeline import build as build_timeline
-from wipmj.timeline import pulse
 
 # The signal that interrupted the last episode of this process (SIGINT or SIGTERM; None: none did).
 interrupt_signal: int | None = None
@@ -79,20 +76,14 @@ def run_episode(
     summary (metrics.summarize) is computed as the episode runs; the Episode's arrays hold at
     most `keep` samples (every step if the episode has no more, else every m-th), none for
     keep=0, so memory stays constant at any duration. Ctrl-C ends the episode as "interrupted"
-    after the last complete step (compiled engine: after the last complete block).
+    after the last complete block.
 
-    engine: "python" runs the loop below, the readable reference; "compiled" runs the same
-    steps in wipmj.engine (built-in controllers only); "auto" picks compiled when it can.
+    engine: the one loop (wipmj.engine) "compiled", or run as "python" from the same source (the
+    readable reference); "auto" is compiled, or Python for a LawController whose law does not compile.
     """
-    engine = _choose_engine(controller, engine)
-    p = plant.params
+    compiled = _choose_engine(controller, engine) == "compiled"
     dt = plant.dt
-    timeline = build_timeline(scenario, dt)
-    n = timeline.steps
-    rate = scenario.run["control_rate_hz"]
-    decimation = max(1, int(round(1.0 / (rate * dt)))) if rate else 1
-    faults = Faults(scenario.faults, dt)
-    sensor_model = SensorModel(scenario.sensors)
+    tl = build_timeline(scenario, dt)
     plant.reset(scenario.zeta0, scenario.zeta_dot0)
     if scenario.friction is not None:
         plant.set_friction(scenario.friction)
@@ -100,38 +91,29 @@ def run_episode(
     record_every = math.gcd(*(getattr(s, "log_every", 1) for s in sinks)) if sinks else 0
     block = max(1, int(round(BLOCK_S / dt)))
     buf, extra_buf, rec = buffers = record_buffers(block, len(controller.state_names))
-    collect = _Collector(buffers, sinks, dt, n, keep)
-    run = _run_compiled if engine == "compiled" else _run_python
+    collect = _Collector(buffers, sinks, dt, tl.steps, keep)
+    loop = Loop(plant, controller, scenario, tl, SensorModel(scenario.sensors), record_every, compiled)
     interrupted = _catch_sigint()
     try:
-        status, stop, flushed, x, error = run(
-            plant, controller, scenario, timeline, p, decimation, record_every, sensor_model, faults,
-            buf, extra_buf, collect, block, progress, interrupted,
+        status, stop, flushed, error = _run(
+            loop, tl.steps, block, buf, extra_buf if record_every else NO_EXTRAS, collect, progress, interrupted
         )  # fmt: skip
     finally:
         interrupted.restore()
-    return _finish(plant, controller, scenario, collect, status, stop, flushed, x, dt, error)
+    _hand_back(plant, loop, scenario, tl, stop)
+    return _finish(plant, controller, scenario, collect, status, stop, flushed, loop.x, dt, error)
 
 
 def _choose_engine(controller, engine: str) -> str:
-    """ "compiled" or "python" for this controller (EngineError if compiled is asked of one it cannot run)."""
+    """ "compiled" or "python" for this controller (LawError if compiled is asked of a law that does not compile)."""
     if engine not in ENGINES:
         raise ValueError(f"unknown engine {engine!r}; choose from {', '.join(ENGINES)}")
     if engine == "python":
         return engine
-    from wipmj import engine as compiled_engine
-
-    if not compiled_engine.supports(controller):
-        if engine == "compiled":
-            raise compiled_engine.EngineError(
-                f"controller {controller.name!r} cannot run compiled; use --engine python"
-            )
-        _note_python_engine(controller.name, "has no compiled form")
-        return "python"
-    if isinstance(controller, LawController):
+    if isinstance(controller, LawController) and has_compiled_law(controller):
         try:
-            compiled_engine.compile_law(controller)
-        except compiled_engine.LawError as exc:
+            compile_law(controller)
+        except LawError as exc:
             if engine == "compiled":
                 raise
             _note_python_engine(controller.name, f"has a law that does not compile ({exc.reason})")
@@ -149,152 +131,42 @@ def _note_python_engine(name: str, why: str) -> None:
         sys.stderr.write(f"wipmj: controller {name!r} {why}; it runs on the Python engine\n")
 
 
-def _run_python(
-    plant, controller, scenario, timeline, p, base_decimation, record_every, sensor_model, faults, buf, extra_buf,
-    collect, block, progress, interrupted,
-):  # fmt: skip
-    """The reference loop, one physics step at a time; (status, stop, flushed, x)."""
-    dt = plant.dt
-    decimation = base_decimation
-    fall_limit = math.radians(scenario.run["fall_limit_deg"])
-    reference = reference_trajectory(scenario)
-    mixer = Mixer(p.R, p.D, p.tau_max)
-    estimator = Estimator(p.R, float(scenario.zeta0[0]))
-    x = controller.initial_state()
-    k_state = len(x)
-    n_adaptive = controller.n_adaptive  # leading states that freeze under saturation (controllers.base)
-    flushed = 0
-    payload, push, kick, tl = scenario.payload, scenario.push, faults.kick, timeline
-    n = tl.steps
-    status, stop = "ok", n
-    tau_cmd = (0.0, 0.0)
-    wheels = (0.0, 0.0, False, False)
-    lyap = 0.0
-    xs = x.tolist()
-    step_dt = decimation * dt
-    error = ""
-    for k in range(n):
-        if interrupted:
-            status, stop = "interrupted", k
-            break
-        t = k * dt
-        if k == tl.payload:
-            plant.scale_body_mass(payload["mass_factor"])
-        edge = pulse(k, tl.push_on, tl.push_off, tl.push_period)
-        if edge:
-            plant.push(push["force_n"] if edge > 0 else 0.0)
-        edge = pulse(k, tl.kick_on, tl.kick_off, 0)
-        if edge:
-            plant.push(kick["force_n"] if edge > 0 else 0.0, lateral=kick["lateral"])
-        zeta, zeta_dot = plant.truth()
-        if not math.isfinite(sum(zeta) + sum(zeta_dot)) or plant.unstable():
-            status, stop = "diverged", k
-            break
-        if abs(zeta[2]) > fall_limit:
-            status, stop = "fell", k
-            break
-        y = sensor_model.corrupt(plant.sensor_vector())
-        if faults.active:
-            y = faults.sensors(t, y)
-            if faults.rate:
-                decimation = faults.decimation(t, base_decimation)
-                step_dt = decimation * dt
-        zeta_hat, zeta_dot_hat = estimator.update(y)
-        ref = reference(t)
-        if k % decimation == 0:
-            try:
-                out = controller.output(t, zeta_hat, zeta_dot_hat, ref, x)
-                tau_cmd, lyap = (float(out.tau[0]), float(out.tau[1])), float(out.lyapunov)
-                if len(out.tau) != 2 or np.shape(out.x_dot) != np.shape(x):
-                    raise ValueError(f"output tau of {len(out.tau)} values, x_dot of shape {np.shape(out.x_dot)}")
-            except Exception as exc:  # a user's controller failed: the episode ends here, with the reason
-                status, stop = "error", k
-                error = f"{controller.name} at t = {t:.3f} s: {type(exc).__name__}: {exc}"
-                break
-            if not math.isfinite(tau_cmd[0] + tau_cmd[1]):  # a diverging controller
-                status, stop = "diverged", k
-                break
-            wheels = mixer.saturate(*mixer.to_wheels(tau_cmd[0], tau_cmd[1]))
-            if k_state:
-                x_dot = out.x_dot
-                if controller.freeze_on_saturation and (wheels[2] or wheels[3]):
-                    x_dot = x_dot.copy()  # adaptation stops; other state (a command filter) goes on
-                    x_dot[:n_adaptive] = 0.0
-                x = controller.project(x + step_dt * x_dot)
-                xs = x.tolist()
-            if faults.active:
-                wheels = (*faults.delayed(wheels[0], wheels[1]), wheels[2], wheels[3])
-        applied = faults.motor_output(t, wheels[0], wheels[1]) if faults.motor else wheels[:2]
-        th, al = ref.theta, ref.alpha
-        buf[k - flushed] = (
-            *zeta,
-            *zeta_dot,
-            *zeta_hat,
-            *zeta_dot_hat,
-            th[0],
-            th[1],
-            th[2],
-            al[0],
-            al[1],
-            al[2],
-            tau_cmd[0],
-            tau_cmd[1],
-            applied[0],
-            applied[1],
-            wheels[2],
-            wheels[3],
-            lyap,
-            *xs,
-        )
-        if record_every and k % record_every == 0:
-            q, qd = plant.generalized()
-            extra_buf[k - flushed] = (*y, *plant.wheel_normal_forces(), *q, *qd)
-        plant.step(applied[0], applied[1])
-        if progress is not None and k % 1000 == 0:
-            progress(k, n)
-        if k + 1 - flushed >= block:
-            collect.block(flushed, k + 1)
-            flushed = k + 1
-    if progress is not None:
-        progress(n, n)
-    return status, stop, flushed, x, error
-
-
-def _run_compiled(
-    plant, controller, scenario, timeline, p, decimation, record_every, sensor_model, faults, buf, extra_buf,
-    collect, block, progress, interrupted,
-):  # fmt: skip
-    """The loop of run_episode in wipmj.engine, a block of BLOCK_S at a time; (status, stop, flushed, x)."""
-    from wipmj import engine, model
-
-    n = timeline.steps
-    comp = engine.Compiled(plant, controller, scenario, (p.R, p.D, p.tau_max), decimation, record_every,
-                           sensor_model, faults, timeline)  # fmt: skip
-    status, stop, k = "ok", n, 0
+def _run(loop, n, block, buf, extra_buf, collect, progress, interrupted):
+    """The episode's blocks of BLOCK_S; (status, stop step, steps handed to the collector, error)."""
+    status, stop, error, k = "ok", n, "", 0
     while k < n:
         if interrupted:
             status, stop = "interrupted", k
             break
         k1 = min(n, k + block)
-        code, at = comp.advance(k, k1, buf, extra_buf if record_every else NO_EXTRAS)
-        if code:
-            status, stop = ("diverged", "fell")[code - 1], at
+        try:
+            code, at = loop.advance(k, k1, buf, extra_buf)
+        except ControllerError as exc:  # a user's controller failed: the episode ends there, with the reason
+            code, at, error = ERROR, exc.step, str(exc)
+        if code != RUNNING:
+            status, stop = {DIVERGED: "diverged", FELL: "fell", ERROR: "error"}[code], at
             break
         collect.block(k, k1)
         k = k1
         if progress is not None:
             progress(k, n)
-    flushed = k
-    # The plant's own bookkeeping, as the Python loop leaves it (the compiled loop moved its state in place).
-    payload_done = scenario.payload and stop >= timeline.payload
+    return status, stop, k, error
+
+
+ERROR = -1  # a Python controller's exception ended the episode
+
+
+def _hand_back(plant, loop, scenario, tl, stop) -> None:
+    """The plant's own bookkeeping, as the loop leaves it (it moved the plant's state in place)."""
+    from wipmj import model
+
+    payload_done = scenario.payload and stop >= tl.payload
     if isinstance(plant, MujocoPlant):
-        st = comp.st
-        plant.resume(st[engine.S_YAW_PREV], st[engine.S_TURNS], st[engine.S_S], int(st[engine.S_STEPS]))
-        if payload_done:  # the compiled loop scaled the model's mass and inertia
+        plant.resume(*loop.plant_bookkeeping())
+        if payload_done:  # the loop scaled the model's mass and inertia
             plant.params = model.extract_params(plant.model)
     elif payload_done:
         plant.scale_body_mass(scenario.payload["mass_factor"])
-    return status, stop, flushed, comp.x, ""
 
 
 class _Collector:
