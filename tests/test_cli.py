@@ -73,7 +73,10 @@ def test_not_converging_exits_1(tmp_path):
         (["run", "paper", "--duration", "1e-9"], "shorter than one physics step; expected >= 0.001 s"),
         (["run", "paper", "--log-rate", "5000"], "--log-rate 5000: expected 0.001 ... 1000 Hz"),
         (["validate", "--suite", "paper", "--duration", "1e-9", "--out", "/tmp/wipmj-never"], "expected >= 0.001 s"),
-        (["validate", "--suite", "claims", "--log-rate", "2000", "--out", "/tmp/wipmj-never"], "expected <= 1000 Hz"),
+        (
+            ["validate", "--suite", "claims", "--log-rate", "2000", "--out", "/tmp/wipmj-never"],
+            "--log-rate 2000: expected 0.001 ... 1000 Hz",
+        ),
     ],
 )
 def test_bad_input_is_one_line_and_exit_2(args, fragment, capsys):

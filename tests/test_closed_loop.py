@@ -4,8 +4,11 @@ import numpy as np
 import pytest
 
 from tests import hand
-from wipmj import catalog, metrics, plants, scenario
+from wipmj import catalog, engine, metrics, plants, scenario, timeline
+from wipmj.episode import NO_EXTRAS, record_buffers
+from wipmj.external import ExternalTorques
 from wipmj.runner import run_episode
+from wipmj.sensors import SensorModel
 
 
 def run(plant_name, controller="backstepping", sc="paper", duration=None, model_path=None):
@@ -146,31 +149,49 @@ def test_the_obstacle_is_where_the_scenario_puts_it():
         assert name == "ground" and z == pytest.approx(0.0, abs=1e-9), (along, across)
 
 
-def test_the_analytic_plant_in_mujoco_coordinates():
+class _EveryStep:
+    """A sink that asks for the extras (sensors, MuJoCo coordinates) on every step."""
+
+    log_every = 1
+
+    def block(self, rec, start, stop):
+        pass
+
+
+def _rolling(theta0_rad: float, v_m_s: float, duration_s: float) -> scenario.Scenario:
+    text = f"""duration_s = {duration_s!r}
+[initial]
+theta_rad = {theta0_rad!r}
+alpha_deg = 0.0
+v_m_s = {v_m_s!r}
+"""
+    return scenario.parse(text, "rolling")
+
+
+@pytest.mark.parametrize("engine", ["compiled", "python"])
+def test_the_analytic_plant_in_mujoco_coordinates(engine):
     # For the 3D views: the axle at height R moving along the heading, the wheel angles as the encoders.
-    plant = plants.make_plant("paper")
-    plant.reset(np.array([0.5, 0.0, 0.0]), np.array([0.0, 0.3, 0.0]))
-    for _ in range(10):  # 10 ms with no torque: speed and heading stay put to ~1e-4
-        plant.step(0.0, 0.0)
-    q, qd = plant.generalized()
+    sc = _rolling(0.5, 0.3, 0.011)
+    plant = plants.make_plant("paper", None, sc)
+    ep = run_episode(plant, ExternalTorques(plant.params.R, plant.params.D), sc, sinks=[_EveryStep()], engine=engine)
+    q, qd, y = ep.qpos[10], ep.qvel[10], ep.sensors[10]  # after 10 ms with no torque: ~1e-4 from a steady roll
     np.testing.assert_allclose(q[:3], [0.003 * np.cos(0.5), 0.003 * np.sin(0.5), plant.params.R], atol=1e-5)
     np.testing.assert_allclose(qd[:3], [0.3 * np.cos(0.5), 0.3 * np.sin(0.5), 0.0], atol=1e-3)
-    y = plant.sensor_vector()
-    np.testing.assert_array_equal(q[3:], [*y[3:7], *y[7:9]]) and np.testing.assert_array_equal(
-        qd[3:], [*y[0:3], *y[9:11]]
-    )
+    np.testing.assert_array_equal(q[3:], [*y[3:7], *y[7:9]])
+    np.testing.assert_array_equal(qd[3:], [*y[0:3], *y[9:11]])
 
 
-def test_a_mujoco_reset_is_seen_from_the_first_step_on():
-    # MuJoCo answers a bad state by resetting its data (its time goes back to 0); the plant reports
-    # that as unstable, also when it happens in the very first step, and not on healthy steps.
-    plant = plants.make_plant("mujoco")
+@pytest.mark.parametrize("compiled", [True, False])
+def test_a_mujoco_reset_is_seen_from_the_first_step_on(compiled):
+    # MuJoCo answers a bad state by resetting its data (and counting a warning); the loop ends the
+    # episode as diverged on the step after, also when it happens in the very first step, and not before.
+    sc = _rolling(0.0, 0.0, 1.0)
     for bad_at in (0, 3):
-        plant.reset(np.zeros(3), np.zeros(3))
-        for k in range(5):
-            if k == bad_at:
-                plant.data.qvel[:] = 1e30
-            plant.step(0.0, 0.0)
-            assert plant.unstable() == (k == bad_at), (bad_at, k)
-            if k == bad_at:
-                break
+        plant = plants.make_plant("mujoco", None, sc)
+        plant.reset(sc.zeta0, sc.zeta_dot0)
+        ctrl = ExternalTorques(plant.params.R, plant.params.D)
+        loop = engine.Loop(plant, ctrl, sc, timeline.build(sc, plant.dt), SensorModel(sc.sensors), 0, compiled)
+        buf = record_buffers(10, 0)[0]
+        assert loop.advance(0, bad_at, buf, NO_EXTRAS) == (engine.RUNNING, bad_at)
+        plant.data.qvel[:] = 1e30
+        assert loop.advance(bad_at, 10, buf, NO_EXTRAS) == (engine.DIVERGED, bad_at + 1)

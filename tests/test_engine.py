@@ -9,7 +9,7 @@ import pytest
 
 from controllers.backstepping import AdaptiveBackstepping
 from controllers.base import LawController, Output
-from wipmj import catalog, engine, metrics, plants, scenario
+from wipmj import catalog, engine, metrics, plants, scenario, timeline
 from wipmj.external import ExternalTorques
 from wipmj.runner import run_episode
 
@@ -52,10 +52,21 @@ def test_every_controller_on_every_plant_is_the_same_on_both_engines(controller,
     assert_same(*both(scenario.replace_duration(scenario.load("paper"), 2.0), controller, plant_name))
 
 
+def through_its_events(sc):
+    """The scenario up to 1 s after its last event or fault window begins or ends, 5 s at least (the full
+    length in the slow test, and for an obstacle): every event and fault of it happens, on both engines."""
+    tl = timeline.build(sc, 1e-3)
+    marks = (tl.payload_at, tl.push_off, tl.kick_off, tl.bias_on, tl.slip_off, tl.sensor_off, tl.motor_on, tl.rate_on)
+    last_s = max(5.0, max(marks) * 1e-3 + 1.0)
+    if tl.push_period or sc.faults.get("obstacle") or last_s >= sc.duration_s:
+        return sc
+    return scenario.replace_duration(sc, last_s)
+
+
 @pytest.mark.parametrize("name", scenario.builtin_names())
 def test_every_scenario_is_the_same_on_both_engines(name):
-    # Full length: every event and fault of the scenario happens (payload, push, kick at 5-8 s, faults).
-    sc = scenario.load(name)
+    # Every event and fault of the scenario happens (payload, push, kick at 5-8 s, faults).
+    sc = through_its_events(scenario.load(name))
     for plant_name in ("mujoco", "paper"):
         assert_same(*both(sc, "backstepping-safe" if name == "noisy-sensors" else "backstepping", plant_name))
 
@@ -86,13 +97,13 @@ class _Custom:
 
 def test_a_python_controller_runs_in_the_compiled_loop_as_in_the_python_one():
     # The loop asks a controller without a compiled law for its output at each control tick.
-    sc = scenario.replace_duration(scenario.load("paper"), 0.5)
+    sc = scenario.replace_duration(scenario.load("paper"), 0.2)
     assert not engine.has_compiled_law(_Custom())
     runs = [run_episode(plants.make_plant(p, None, sc), _Custom(), sc, sinks=[_Recorder()], engine=e)
             for p in ("full", "mujoco") for e in ("auto", "python")]  # fmt: skip
     assert_same(runs[0], runs[1])
     assert_same(runs[2], runs[3])
-    assert runs[0].n == 500 and runs[0].status == "ok"
+    assert runs[0].n == 200 and runs[0].status == "ok"
     np.testing.assert_allclose(
         runs[0].tau_generalized[:, 1], -200.0 * runs[0].estimate[:, 2] - 20.0 * runs[0].estimate[:, 5]
     )

@@ -22,7 +22,7 @@ def test_the_example_plugin_balances_the_paper_scenario(tmp_path):
     assert r.returncode == 0, r.stderr  # converged by 5 s
     summary = json.loads(out.read_text())
     assert summary["controller"] == "pd-balancer" and summary["status"] == "ok"
-    assert "runs on the Python engine" in r.stderr  # a plugin has no compiled form: said once
+    assert r.stderr == ""  # a plugin without a compiled law runs in the compiled loop, which asks it at each tick
 
 
 def test_a_law_controller_plugin_runs_compiled_with_the_python_engines_result(tmp_path):

@@ -56,14 +56,13 @@ def test_adaptation_stops_while_a_wheel_saturates_when_asked_to(engine):
 
 @pytest.mark.parametrize("engine", ["python", "compiled"])
 def test_progress_is_reported_as_the_episode_runs_and_at_its_end(engine):
-    # 1 s at 1 ms: the Python loop reports every 1000 steps, the compiled one after every 0.25 s block.
+    # 1 s at 1 ms: the loop reports after every 0.25 s block, run either way.
     calls = []
     sc = scenario.parse(BASE, "r.toml")
     plant = plants.make_plant("paper")
     run_episode(plant, catalog.make_controller("backstepping", plant.params), sc, engine=engine,
                 progress=lambda k, n: calls.append((k, n)))  # fmt: skip
-    steps = [0, 1000] if engine == "python" else [250, 500, 750, 1000]
-    assert calls == [(k, 1000) for k in steps]
+    assert calls == [(k, 1000) for k in (250, 500, 750, 1000)]
 
 
 @pytest.mark.parametrize("engine", ["python", "compiled"])

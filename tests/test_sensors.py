@@ -22,7 +22,7 @@ class _Stages:
         text = scenario.load("paper").source_text.replace("[reference]", tables + "\n[reference]")
         sc = scenario.parse(text, "test")
         tl = timeline.build(sc, dt)
-        self.c = {**records.as_dict(records.new(records.SETTINGS)), **engine.event_settings(sc, tl), "dt": dt}
+        self.c = {**records.as_dict(records.new(records.SETTINGS)), **timeline.settings(tl), "dt": dt}
         self.s = records.as_dict(records.new(records.STATE))
         self.sig = (np.zeros(sensors.SIZE), np.zeros(sensors.SIZE), np.zeros(3), np.zeros((self.c["delay"] + 1, 2)))
 

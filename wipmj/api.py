@@ -18,7 +18,7 @@ import numpy as np
 
 from controllers.base import LawController, Output
 from controllers.reference import Reference
-from wipmj import assembly, batch, catalog, metrics, model, plants, scenario
+from wipmj import assembly, batch, catalog, metrics, model, plants, scenario, timeline
 from wipmj.episode import Episode
 from wipmj.runner import ENGINES, MAX_KEPT_SAMPLES, run_episode
 
@@ -168,7 +168,8 @@ def run(
     Parameters
     ----------
     scenario_ : name, path, TOML text or Scenario
-    controller : a name of CONTROLLERS, or your own controller object (it runs on the Python engine)
+    controller : a name of CONTROLLERS, or your own controller object (called as Python at each control
+        tick, or a LawController whose law is compiled into the loop)
     plant : "mujoco" (contact physics), "full" or "paper" (analytic models)
     robot : from load_robot (default: the built-in robot)
     duration_s : overrides the scenario's duration [s]
@@ -190,7 +191,7 @@ def run(
         raise ValueError(f"engine {engine!r}: expected one of {', '.join(ENGINES)}")
     robot = robot or load_robot()
     the_plant = plants.make_plant(plant, robot.path, sc)
-    assembly.check_rates(sc, the_plant.dt, log_rate_hz)
+    timeline.check(sc, the_plant.dt, log_rate_hz)
     ctrl = make_controller(controller, Robot(robot.path, the_plant.params), sc)
     sinks = assembly.episode_sinks(robot.path, the_plant, ctrl, sc, mcap, log_rate_hz, rrd)
     if not isinstance(keep_samples, int) or keep_samples < 0:

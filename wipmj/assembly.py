@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from wipmj import catalog, plants
+from wipmj import catalog, plants, timeline
 
 
 def true_estimates(ctrl) -> list[float | None]:
@@ -24,27 +24,9 @@ def build(
     """(plant, controller) for one episode: the plant from the MJCF (with the scenario's obstacle),
     the controller from the robot's parameters and the scenario's [controller] table (+ overrides)."""
     plant = plants.make_plant(plant_name, model_path, scenario, timestep_divisor)
-    check_rates(scenario, plant.dt)
+    timeline.check(scenario, plant.dt)
     ctrl = catalog.make_controller(controller_name, plant.params, {**scenario.controller, **(overrides or {})})
     return plant, ctrl
-
-
-MIN_LOG_RATE_HZ = 1e-3  # one message in 1000 s: slower would say nothing of a run
-
-
-def check_rates(sc, dt: float, log_rate_hz: float | None = None) -> None:
-    """ScenarioError for a duration shorter than one physics step, or a control or log rate above the
-    physics rate (the loop cannot run faster than the physics it steps)."""
-    from wipmj.scenario import ScenarioError
-
-    physics_hz = 1.0 / dt
-    if sc.duration_s < dt:
-        raise ScenarioError(f"duration {sc.duration_s:g} s is shorter than one physics step; expected >= {dt:g} s")
-    rate = sc.run["control_rate_hz"]
-    if rate and rate > physics_hz * (1 + 1e-9):
-        raise ScenarioError(f"control_rate_hz = {rate:g}: above the physics rate; expected <= {physics_hz:g} Hz")
-    if log_rate_hz is not None and not MIN_LOG_RATE_HZ <= log_rate_hz <= physics_hz * (1 + 1e-9):
-        raise ScenarioError(f"--log-rate {log_rate_hz:g}: expected {MIN_LOG_RATE_HZ:g} ... {physics_hz:g} Hz")
 
 
 def episode_sinks(

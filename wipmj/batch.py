@@ -103,7 +103,7 @@ def variant_episode(base: mujoco.MjModel, scenario: Scenario, controller: str, v
 
 def _one(scenario: Scenario, controller: str, base: mujoco.MjModel, v: Variant) -> dict:
     plant, ctrl, sc = variant_episode(base, scenario, controller, v)
-    # The summary alone; a plugin runs on the Python engine (auto), a built-in compiled.
+    # The summary alone; the compiled loop (a plugin without a compiled law is asked as Python at each tick).
     return metrics.summarize(run_episode(plant, ctrl, sc, engine="auto", keep=0))
 
 

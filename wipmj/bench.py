@@ -32,7 +32,8 @@ def _raw(mj: mujoco.MjModel, steps: int) -> float:
 
 
 # Users' controllers, loaded as a user's are (FILE.py:NAME): the PD balancer as a LawController (its
-# law compiled into the loop) and as a plain protocol object (the Python engine). In a source tree.
+# law compiled into the loop) and as a plain protocol object (asked as Python at each control tick of
+# the compiled loop). In a source tree.
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
 PLUGIN_COMPILED = f"{EXAMPLES / 'pd_compiled.py'}:PdCompiled"
 PLUGIN_PYTHON = f"{EXAMPLES / 'pd_balancer.py'}:PdBalancer"
@@ -182,7 +183,7 @@ def run(repeats: int = 3, seconds: float = 20.0, n_batch: int = 32, nthread: int
         "logged_ratio": med["logged"] / med["raw"],
         "logged_100hz_ratio": med["logged100"] / med["raw"],
         # A user's controller against the built-in paper law, both compiled (the plugin: a LawController,
-        # examples/pd_compiled.py), and a plain protocol plugin on the Python engine (examples/pd_balancer.py).
+        # examples/pd_compiled.py), and a plain protocol plugin asked as Python each tick (examples/pd_balancer.py).
         # null outside a source tree (no examples/).
         "plugin_compiled_steps_per_s": med.get("plugin_compiled"),
         "plugin_python_steps_per_s": med.get("plugin_python"),

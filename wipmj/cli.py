@@ -91,7 +91,7 @@ def cmd_model_check(args) -> int:
 
 
 def cmd_run(args) -> int:
-    from wipmj import assembly, catalog, metrics, plants, scenario
+    from wipmj import assembly, catalog, metrics, plants, scenario, timeline
 
     json_path = _writable(args.json, "--json")
     plot_path = _writable(args.plot, "--plot")
@@ -114,7 +114,7 @@ def cmd_run(args) -> int:
     from wipmj.runner import run_episode
 
     plant, ctrl = assembly.build(args.plant, args.model, args.controller, sc)
-    assembly.check_rates(sc, plant.dt, args.log_rate)
+    timeline.check(sc, plant.dt, args.log_rate)
     live = (args.foxglove_host, args.foxglove_port) if args.foxglove else None
     if not args.foxglove and (args.foxglove_host != LOOPBACK or args.foxglove_port != FOXGLOVE_PORT):
         raise UsageError("--foxglove-host and --foxglove-port need --foxglove")
@@ -275,14 +275,14 @@ def _report_dir(args, remedy: str) -> tuple[Path, Path | None]:
     if out.exists() and not out.is_dir():
         raise UsageError(f"--out {str(out)!r} is not a directory")
     json_path = _writable(args.json, "--json")
-    from wipmj import model
+    from wipmj import model, timeline
 
     dt = model.load_model(args.model).opt.timestep  # fail on a bad model before any work
     if args.duration is not None and args.duration < dt:
         raise UsageError(f"--duration {args.duration:g}: shorter than one physics step; expected >= {dt:g} s")
     log_rate = getattr(args, "log_rate", None)
-    if log_rate is not None and log_rate > 1.0 / dt * (1 + 1e-9):
-        raise UsageError(f"--log-rate {log_rate:g}: above the physics rate; expected <= {1.0 / dt:g} Hz")
+    if log_rate is not None and (problem := timeline.log_rate_problem(log_rate, dt)):
+        raise UsageError(problem)
     out.mkdir(parents=True, exist_ok=True)
     if not os.access(out, os.W_OK):
         raise UsageError(f"--out {str(out)!r} is not writable")

@@ -589,34 +589,6 @@ def _announce_compilation() -> None:
 # ---- the engine's boundary -----------------------------------------------------------------------
 
 
-def event_settings(scenario, tl) -> dict:
-    """The settings of the scenario's events and faults: their steps (the timeline) and magnitudes."""
-    f = scenario.faults
-    c = {"payload_at": tl.payload, "push_on": tl.push_on, "push_off": tl.push_off, "push_period": tl.push_period,
-         "kick_on": tl.kick_on, "kick_off": tl.kick_off, "bias_on": tl.bias_on, "slip_on": tl.slip_on,
-         "slip_off": tl.slip_off, "sensor_on": tl.sensor_on, "sensor_off": tl.sensor_off,
-         "motor_on": tl.motor_on, "rate_on": tl.rate_on, "control_every": tl.control_every,
-         "rate_every": tl.rate_every}  # fmt: skip
-    if scenario.payload:
-        c["payload_factor"] = scenario.payload["mass_factor"]
-    if scenario.push:
-        c["push_n"] = scenario.push["force_n"]
-    if f.get("kick"):
-        c["kick_n"], c["kick_lateral"] = f["kick"]["force_n"], int(f["kick"]["lateral"])
-    if f.get("imu_bias_step"):
-        c["bias_gyro"] = f["imu_bias_step"]["gyro_rad_s"]
-        c["bias_pitch_rad"] = math.radians(f["imu_bias_step"]["pitch_deg"])
-    if f.get("encoder_slip"):
-        c["slip_wheel"] = int(f["encoder_slip"]["wheel"] == "right")
-    if f.get("sensor_fault"):
-        c["sensor_zero"] = int(f["sensor_fault"]["mode"] == "zero")
-    if f.get("motor_fault"):
-        c["motor_left"] = int(f["motor_fault"]["wheel"] == "left")
-        c["motor_factor"] = f["motor_fault"]["torque_factor"]
-    c["delay"] = f["actuator_delay"]["periods"] if f.get("actuator_delay") else 0
-    return c
-
-
 class Loop:
     """One episode's loop: its settings, state and arrays, run block by block compiled or as Python.
 
@@ -641,7 +613,7 @@ class Loop:
         ref = scenario.reference
         c["theta0"], c["theta_rate"] = ref["theta0_rad"], ref["theta_rate_rad_s"]
         c["alpha_d"], c["v_d"] = math.radians(ref["alpha_deg"]), ref["v_d_m_s"]
-        c.update(event_settings(scenario, tl))
+        c.update(timeline.settings(tl))
         self.x = np.ascontiguousarray(controller.initial_state(), dtype=np.float64).copy()
         c["k_state"] = len(self.x)
         self.law_fn = None
@@ -668,8 +640,7 @@ class Loop:
         c["gyro_bias"], c["gyro_noise"], c["pitch_bias_deg"], c["pitch_noise_deg"], _, c["enc_noise"] = (
             sensor_model.parameters()
         )
-        delay_periods = c["delay"]
-        self.sig = (np.zeros(SENSOR_SIZE), np.zeros(SENSOR_SIZE), np.zeros(3), np.zeros((delay_periods + 1, 2)))
+        self.sig = (np.zeros(SENSOR_SIZE), np.zeros(SENSOR_SIZE), np.zeros(3), np.zeros((tl.delay + 1, 2)))
         s = records.as_dict(records.new(records.STATE))
         if isinstance(plant, plants.MujocoPlant):
             m, d = plant.model, plant.data
@@ -690,9 +661,7 @@ class Loop:
             e1, e6 = np.zeros(1), np.zeros((1, 6))
             warnings = np.zeros((8, 2), np.int32)[:, 1]  # strided, as MjData's view
             self.mj = (0, 0, e1, e1, e1, e1, np.zeros(1, np.int64), e6, e1, e6, e6, warnings)
-            after = plant.params
-            if scenario.payload:
-                after = plant.with_mass_scaled(scenario.payload["mass_factor"])
+            after = plant.with_mass_scaled(tl.payload_factor)
             self.an = (plant.state, plant.xy, plant.coefficients, analytic.coefficients(after))
         else:
             raise EngineError(f"plant {type(plant).__name__!r}: expected a MujocoPlant or an AnalyticPlant")

@@ -46,8 +46,8 @@ class Episode:
         return self.n if self.steps < 0 else self.steps
 
 
-# The recorded row of a step, as both loops write it (engine._block by the same offsets): these
-# columns, then the controller's state ("estimates"); the extras (for logs) in a second buffer.
+# The recorded row of a step (engine.record writes it at the offsets records.ROW_* derived from it):
+# these columns, then the controller's state ("estimates"); the extras (for logs) in a second buffer.
 LAYOUT = (("truth", 6), ("estimate", 6), ("reference", 6), ("tau_generalized", 2), ("tau_wheels", 2),
            ("saturated", 2), ("lyapunov", 1))  # then ("estimates", k_state)  # fmt: skip
 EXTRAS = (("sensors", SENSOR_SIZE), ("normal_forces", 2), ("qpos", 9), ("qvel", 8))
@@ -62,7 +62,7 @@ def record_buffers(n: int, k_state: int):
 
 
 def views(buf: np.ndarray, extra_buf: np.ndarray, k_state: int) -> dict:
-    """The named columns of the runner's row layout (engine.py writes the same layout)."""
+    """The named columns of the recorded row (LAYOUT, then the state; EXTRAS)."""
     rec, col = {}, 0
     for name, w in (*LAYOUT, ("estimates", k_state)):
         rec[name] = buf[:, col] if name == "lyapunov" else buf[:, col : col + w]

@@ -3,8 +3,8 @@
 Not a control law (so not in controllers/, which knows nothing of the testbench): the environment
 writes (tau_l, tau_r) [N m] before each control update, and the loop applies them as it would a
 controller's (saturation at the motor limit, actuator faults).
-Both engines run it: the compiled loop reads the torques from its state (engine.S_EXT_L, S_EXT_R),
-the Python loop calls output(), which turns them into the generalized forces the mixer maps back.
+The loop reads the torques from its state (engine.Loop.set_external: s["ext_l"], s["ext_r"]);
+output() turns them into the generalized forces, for a subclass the loop asks as Python.
 """
 
 from __future__ import annotations

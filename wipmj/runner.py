@@ -160,13 +160,13 @@ def _hand_back(plant, loop, scenario, tl, stop) -> None:
     """The plant's own bookkeeping, as the loop leaves it (it moved the plant's state in place)."""
     from wipmj import model
 
-    payload_done = scenario.payload and stop >= tl.payload
+    payload_done = 0 <= tl.payload_at <= stop
     if isinstance(plant, MujocoPlant):
         plant.resume(*loop.plant_bookkeeping())
         if payload_done:  # the loop scaled the model's mass and inertia
             plant.params = model.extract_params(plant.model)
     elif payload_done:
-        plant.scale_body_mass(scenario.payload["mass_factor"])
+        plant.scale_body_mass(tl.payload_factor)
 
 
 class _Collector:

@@ -4,7 +4,8 @@ Both ways of running the loop read the same Timeline: an event happens, a fault 
 closes, the control period changes, on the same step in each. Events (payload, push, kick) fall on
 the nearest step; a fault window [t_s, t_s + duration_s) holds on the steps whose time t = k dt
 lies in it, and a fault from t_s on from the first such step (so t = k dt against the scenario's
-seconds decides, as it reads). `check` holds the rates a scenario implies to what a loop can run.
+seconds decides, as it reads). `check` holds the duration and rates a scenario implies to what a
+loop can run.
 """
 
 from __future__ import annotations
@@ -19,22 +20,61 @@ NONE = -1  # the step of an event or fault window the scenario does not have
 
 @dataclasses.dataclass(frozen=True)
 class Timeline:
+    """The scenario's events and fault windows in steps, with their magnitudes: each field is the
+    loop's setting of the same name (wipmj/records.py, SETTINGS), copied there as it is."""
+
     steps: int  # physics steps in the episode
     control_every: int  # the control period in steps (control_rate_hz; 1: every step)
-    payload: int  # the step the payload changes the body's mass
-    push_on: int  # the step a push starts (its force in the body's heading) ...
-    push_off: int  # ... and ends, at least one step later
-    push_period: int  # steps between repeated pushes (0: once)
-    kick_on: int  # the kick fault's start and end (lateral or forward)
-    kick_off: int
-    bias_on: int  # the IMU bias step, from this step on
-    slip_on: int  # the encoder slip's window [slip_on, slip_off)
-    slip_off: int
-    sensor_on: int  # the sensor fault's window (dropout or freeze)
-    sensor_off: int
-    motor_on: int  # the weak or dead motor, from this step on
-    rate_on: int  # the rate drop, from this step on ...
-    rate_every: int  # ... to this control period in steps
+    payload_at: int = NONE  # the step the payload scales the body's mass and inertia ...
+    payload_factor: float = 1.0  # ... by this factor
+    push_on: int = NONE  # the step a push starts (its force in the body's heading) ...
+    push_off: int = NONE  # ... and ends, at least one step later
+    push_period: int = 0  # steps between repeated pushes (0: once)
+    push_n: float = 0.0  # [N]
+    kick_on: int = NONE  # the kick fault's start and end
+    kick_off: int = NONE
+    kick_n: float = 0.0  # [N]
+    kick_lateral: int = 0  # 1: to the body's left, 0: along its heading
+    bias_on: int = NONE  # the IMU bias step, from this step on
+    bias_gyro: float = 0.0  # [rad/s] on each gyro axis
+    bias_pitch_rad: float = 0.0  # the AHRS pitch error
+    slip_on: int = NONE  # the encoder slip's window [slip_on, slip_off)
+    slip_off: int = NONE
+    slip_wheel: int = 0  # 0 left, 1 right
+    sensor_on: int = NONE  # the sensor fault's window ...
+    sensor_off: int = NONE
+    sensor_zero: int = 0  # ... 1: dropout (readings 0), 0: freeze (the reading at its start)
+    motor_on: int = NONE  # the weak or dead motor, from this step on
+    motor_left: int = 0  # 1: the left wheel's, 0: the right's
+    motor_factor: float = 1.0  # the torque it delivers, as a fraction
+    rate_on: int = NONE  # the rate drop, from this step on ...
+    rate_every: int = 1  # ... to this control period in steps
+    delay: int = 0  # actuator delay in control periods
+
+
+MIN_LOG_RATE_HZ = 1e-3  # one message in 1000 s: slower would say nothing of a run
+
+
+def check(scenario, dt: float, log_rate_hz: float | None = None) -> None:
+    """ScenarioError for a duration shorter than one physics step, or a control or log rate above the
+    physics rate (the loop cannot run faster than the physics it steps)."""
+    from wipmj.scenario import ScenarioError
+
+    if scenario.duration_s < dt:
+        duration = scenario.duration_s
+        raise ScenarioError(f"duration {duration:g} s is shorter than one physics step; expected >= {dt:g} s")
+    rate = scenario.run["control_rate_hz"]
+    if rate and rate > (1.0 / dt) * (1 + 1e-9):
+        raise ScenarioError(f"control_rate_hz = {rate:g}: above the physics rate; expected <= {1.0 / dt:g} Hz")
+    if log_rate_hz is not None and (problem := log_rate_problem(log_rate_hz, dt)):
+        raise ScenarioError(problem)
+
+
+def log_rate_problem(log_rate_hz: float, dt: float) -> str:
+    """What is wrong with a log rate at physics step dt ("" if nothing)."""
+    if not MIN_LOG_RATE_HZ <= log_rate_hz <= (1.0 / dt) * (1 + 1e-9):
+        return f"--log-rate {log_rate_hz:g}: expected {MIN_LOG_RATE_HZ:g} ... {1.0 / dt:g} Hz"
+    return ""
 
 
 def _steps(seconds: float, dt: float) -> int:
@@ -57,39 +97,50 @@ def control_period(rate_hz: float, dt: float) -> int:
 
 
 def build(scenario, dt: float) -> Timeline:
-    """The Timeline of a scenario at physics step dt [s]."""
+    """The Timeline of a scenario at physics step dt [s] (ScenarioError for rates it cannot run: check)."""
+    check(scenario, dt)
     f = scenario.faults
-    payload, push, kick = scenario.payload, scenario.push, f.get("kick")
-    bias, slip, sensor, motor, rate = (
-        f.get(name) for name in ("imu_bias_step", "encoder_slip", "sensor_fault", "motor_fault", "rate_drop")
-    )
-    push_on = _steps(push["t_s"], dt) if push else NONE
-    kick_on = _steps(kick["t_s"], dt) if kick else NONE
     every = control_period(scenario.run["control_rate_hz"], dt)
+    t = {"steps": _steps(scenario.duration_s, dt), "control_every": every, "rate_every": every}
+    if payload := scenario.payload:
+        t.update(payload_at=_steps(payload["t_s"], dt), payload_factor=payload["mass_factor"])
+    if push := scenario.push:
+        on = _steps(push["t_s"], dt)
+        t.update(push_on=on, push_off=on + max(1, _steps(push["duration_s"], dt)),
+                 push_period=_steps(push["period_s"], dt), push_n=push["force_n"])  # fmt: skip
+    if kick := f.get("kick"):
+        on = _steps(kick["t_s"], dt)
+        t.update(kick_on=on, kick_off=on + max(1, _steps(kick["duration_s"], dt)), kick_n=kick["force_n"],
+                 kick_lateral=int(kick["lateral"]))  # fmt: skip
+    if bias := f.get("imu_bias_step"):
+        t.update(bias_on=first_step_at(bias["t_s"], dt), bias_gyro=bias["gyro_rad_s"],
+                 bias_pitch_rad=math.radians(bias["pitch_deg"]))  # fmt: skip
+    if slip := f.get("encoder_slip"):
+        t.update(zip(("slip_on", "slip_off"), _window(slip, dt)), slip_wheel=int(slip["wheel"] == "right"))
+    if sensor := f.get("sensor_fault"):
+        t.update(zip(("sensor_on", "sensor_off"), _window(sensor, dt)), sensor_zero=int(sensor["mode"] == "zero"))
+    if motor := f.get("motor_fault"):
+        t.update(motor_on=first_step_at(motor["t_s"], dt), motor_left=int(motor["wheel"] == "left"),
+                 motor_factor=motor["torque_factor"])  # fmt: skip
+    if rate := f.get("rate_drop"):
+        t.update(
+            rate_on=first_step_at(rate["t_s"], dt), rate_every=max(every, control_period(rate["control_rate_hz"], dt))
+        )
+    if delay := f.get("actuator_delay"):
+        t.update(delay=delay["periods"])
+    return Timeline(**t)
 
-    def window(fault):
-        if not fault:
-            return NONE, NONE
-        return first_step_at(fault["t_s"], dt), first_step_at(fault["t_s"] + fault["duration_s"], dt)
 
-    return Timeline(
-        steps=_steps(scenario.duration_s, dt),
-        control_every=every,
-        payload=_steps(payload["t_s"], dt) if payload else NONE,
-        push_on=push_on,
-        push_off=push_on + max(1, _steps(push["duration_s"], dt)) if push else NONE,
-        push_period=_steps(push["period_s"], dt) if push else 0,
-        kick_on=kick_on,
-        kick_off=kick_on + max(1, _steps(kick["duration_s"], dt)) if kick else NONE,
-        bias_on=first_step_at(bias["t_s"], dt) if bias else NONE,
-        slip_on=window(slip)[0],
-        slip_off=window(slip)[1],
-        sensor_on=window(sensor)[0],
-        sensor_off=window(sensor)[1],
-        motor_on=first_step_at(motor["t_s"], dt) if motor else NONE,
-        rate_on=first_step_at(rate["t_s"], dt) if rate else NONE,
-        rate_every=max(every, control_period(rate["control_rate_hz"], dt)) if rate else every,
-    )
+def _window(fault: dict, dt: float) -> tuple[int, int]:
+    """The steps [on, off) of a fault window t_s <= k dt < t_s + duration_s."""
+    return first_step_at(fault["t_s"], dt), first_step_at(fault["t_s"] + fault["duration_s"], dt)
+
+
+def settings(tl: Timeline) -> dict:
+    """The loop's settings of the timeline (wipmj/records.py: the same names)."""
+    out = dataclasses.asdict(tl)
+    del out["steps"]
+    return out
 
 
 @register_jitable
