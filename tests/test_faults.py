@@ -149,3 +149,22 @@ def test_a_slipping_encoder_is_the_same_on_both_engines():
             eps.append(run_episode(plant, ctrl, sc, sinks=[_EveryStep()], engine=engine))
         for field in ("truth", "estimate", "sensors", "tau_wheels", "estimates"):
             np.testing.assert_array_equal(getattr(eps[0], field), getattr(eps[1], field), err_msg=field)
+
+
+@pytest.mark.parametrize("engine", ["compiled", "python"])
+def test_a_saturated_gyro_reads_at_most_its_range_from_its_time_on(engine):
+    # The robot turns at 0.4 rad/s: a gyro whose range is 0.25 rad/s from 1 s on reads 0.25 on its
+    # yaw axis while the true rate is above it, and the estimated heading rate with it.
+    table = "[gyro_saturation]\nt_s = 1.0\nlimit_rad_s = 0.25\n"
+    text = scenario.load("paper").source_text.replace("[reference]", table + "\n[reference]")
+    sc = scenario.replace_duration(scenario.parse(text, "gyro"), 3.0)
+    plant = plants.make_plant("mujoco", None, sc)
+    ep = run_episode(plant, catalog.make_controller("backstepping", plant.params, {}), sc, sinks=[_EveryStep()],
+                     engine=engine)  # fmt: skip
+    gyro, body_rate = ep.sensors[:, :3], ep.qvel[:, 3:6]  # what the gyro reads, the body's angular velocity
+    before, after = ep.t < 1.0, ep.t >= 1.0
+    np.testing.assert_allclose(gyro[before], body_rate[before], atol=1e-12)  # ideal sensors until then
+    np.testing.assert_allclose(gyro[after], np.clip(body_rate[after], -0.25, 0.25), atol=1e-12)
+    assert np.abs(body_rate[after, 2]).max() > 0.3  # the test sees the limit act
+    # omega_hat = -sin(alpha) g_x + cos(alpha) g_z: at most 0.25 (|sin alpha| + |cos alpha|), tilt a few degrees
+    assert np.abs(ep.estimate[after, 3]).max() < 0.26 < np.abs(ep.truth[after, 3]).max()

@@ -198,13 +198,16 @@ def add_noise(c, y, normals):
 
 @register_jitable
 def sensor_faults(k, c, s, sig):
-    """The sensor faults on y, in place, in their windows: IMU bias step, encoder slip, then dropout
-    (readings 0, identity orientation) or freeze (the reading at the window's start)."""
+    """The sensor faults on y, in place, in their windows: IMU bias step, encoder slip, the gyro's
+    saturation, then dropout (readings 0, identity orientation) or freeze (the reading at the window's
+    start)."""
     y, held, slip, queue = sig
     if timeline.since(k, c["bias_on"]):
         faults.imu_bias(y, c["bias_gyro"], c["bias_pitch_rad"])
     if c["slip_on"] >= 0:
         faults.encoder_slip(y, c["slip_wheel"], timeline.within(k, c["slip_on"], c["slip_off"]), slip)
+    if timeline.since(k, c["gyro_limit_on"]):
+        faults.gyro_saturation(y, c["gyro_limit"])
     if timeline.within(k, c["sensor_on"], c["sensor_off"]):
         if c["sensor_zero"] == 1:
             faults.dropout(y)

@@ -37,6 +37,13 @@ def encoder_slip(y, wheel: int, slipping: bool, held) -> None:
 
 
 @register_jitable
+def gyro_saturation(y, limit_rad_s: float) -> None:
+    """A gyro at the end of its measurement range, in place: each axis clipped to +-limit_rad_s."""
+    for j in range(3):
+        y[j] = max(-limit_rad_s, min(limit_rad_s, y[j]))
+
+
+@register_jitable
 def dropout(y) -> None:
     """Readings drop to zero (orientation to the identity), in place."""
     y[:] = 0.0

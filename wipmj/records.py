@@ -8,15 +8,17 @@ is episode.LAYOUT / EXTRAS; its column offsets are below, from that one definiti
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 
 from wipmj.episode import EXTRAS, LAYOUT
+from wipmj.timeline import Timeline
 
 # Plant and controller codes (settings "plant", "ctrl", "law").
 PLANT_MUJOCO, PLANT_FULL, PLANT_PAPER = 0, 1, 2
 CTRL_BACKSTEPPING, CTRL_LQR, CTRL_EXTERNAL, CTRL_LAW, CTRL_PYTHON = 0, 1, 2, 3, 4
 LAW_CODES = {"paper": 0, "weighted": 1, "full": 2}
-NONE = -1  # the step of an event or fault window the scenario does not have
 
 _i, _f = np.int64, np.float64
 
@@ -30,13 +32,8 @@ SETTINGS = np.dtype(
         ("bounds", _i), ("freeze", _i), ("adapt", _i),  # projection, freeze under saturation, adaptation on
         ("i_m11", _i), ("i_w", _i),  # where m11 and the varpi weight sit in x (-1: the full law has none)
         ("record_every", _i),  # the extras (sensors, contacts, MuJoCo coordinates) every this many steps, 0 never
-        # the timeline (wipmj/timeline.py): steps of events and fault windows, NONE if absent
-        ("payload_at", _i), ("push_on", _i), ("push_off", _i), ("push_period", _i), ("kick_on", _i),
-        ("kick_off", _i), ("kick_lateral", _i), ("bias_on", _i), ("slip_on", _i), ("slip_off", _i),
-        ("slip_wheel", _i), ("sensor_on", _i), ("sensor_off", _i), ("sensor_zero", _i), ("motor_on", _i),
-        ("motor_left", _i), ("rate_on", _i),
-        ("control_every", _i), ("rate_every", _i),  # control period in steps, before and after a rate drop
-        ("delay", _i),  # actuator delay in control periods
+        # the timeline's events and fault windows (steps) and magnitudes: its fields, by their names
+        *[(f.name, _i if f.type == "int" else _f) for f in dataclasses.fields(Timeline) if f.name != "steps"],
         # sensors (wipmj/sensors.py)
         ("ideal", _i), ("counts", _i),
         ("gyro_bias", _f), ("gyro_noise", _f), ("pitch_bias_deg", _f), ("pitch_noise_deg", _f), ("enc_noise", _f),
@@ -51,8 +48,6 @@ SETTINGS = np.dtype(
         ("m11_0", _f), ("K", _f), ("m22m33", _f), ("m23", _f),  # for the Lyapunov function's m11, varpi
         ("k_v", _f), ("w_f", _f), ("alpha_max", _f),  # the speed loop
         ("lqr_m11", _f), ("kp", _f), ("kd", _f),  # LQR's heading PD
-        ("payload_factor", _f), ("push_n", _f), ("kick_n", _f),  # events
-        ("bias_gyro", _f), ("bias_pitch_rad", _f), ("motor_factor", _f),  # faults
     ]
 )  # fmt: skip
 

@@ -64,6 +64,9 @@ SCHEMA: dict[str, dict[str, tuple[str, object]]] = {
     "kick": {"t_s": ("nonneg", 0.0), "duration_s": ("pos", 0.1), "force_n": ("real", 0.0), "lateral": ("bool", True)},
     # A wheel's encoder slips on its shaft for duration_s: it reads no motion, and then lags by what it missed.
     "encoder_slip": {"t_s": ("nonneg", 0.0), "duration_s": ("pos", 0.5), "wheel": ("wheel", "left")},
+    # The gyro's measurement range (a MEMS gyro's full scale: 250 deg/s = 4.36 rad/s): from t_s each axis
+    # reads at most limit_rad_s in magnitude.
+    "gyro_saturation": {"t_s": ("nonneg", 0.0), "limit_rad_s": ("pos", 4.36)},
     "obstacle": {"distance_m": ("pos", 1.0), "height_m": ("pos", 0.02), "length_m": ("pos", 0.3)},
     # What validate checks (docs/validation.md); each key overrides what the scenario's content implies.
     "checks": {
@@ -87,8 +90,8 @@ SCHEMA: dict[str, dict[str, tuple[str, object]]] = {
     },
 }
 
-FAULT_SECTIONS = ("sensor_fault", "imu_bias_step", "encoder_slip", "motor_fault", "actuator_delay", "rate_drop", "kick",
-                  "obstacle")  # fmt: skip
+FAULT_SECTIONS = ("sensor_fault", "imu_bias_step", "encoder_slip", "gyro_saturation", "motor_fault", "actuator_delay",
+                  "rate_drop", "kick", "obstacle")  # fmt: skip
 
 # Magnitudes beyond these are no physical setting (1e9 s is 30 years) and would overflow or allocate
 # without bound downstream; a positive setting below MIN_POSITIVE is a typo for 0, or an overflow.

@@ -41,6 +41,8 @@ class Timeline:
     slip_on: int = NONE  # the encoder slip's window [slip_on, slip_off)
     slip_off: int = NONE
     slip_wheel: int = 0  # 0 left, 1 right
+    gyro_limit_on: int = NONE  # the gyro's saturation, from this step on ...
+    gyro_limit: float = 0.0  # ... at this magnitude [rad/s] on each axis
     sensor_on: int = NONE  # the sensor fault's window ...
     sensor_off: int = NONE
     sensor_zero: int = 0  # ... 1: dropout (readings 0), 0: freeze (the reading at its start)
@@ -117,6 +119,8 @@ def build(scenario, dt: float) -> Timeline:
                  bias_pitch_rad=math.radians(bias["pitch_deg"]))  # fmt: skip
     if slip := f.get("encoder_slip"):
         t.update(zip(("slip_on", "slip_off"), _window(slip, dt)), slip_wheel=int(slip["wheel"] == "right"))
+    if gyro := f.get("gyro_saturation"):
+        t.update(gyro_limit_on=first_step_at(gyro["t_s"], dt), gyro_limit=gyro["limit_rad_s"])
     if sensor := f.get("sensor_fault"):
         t.update(zip(("sensor_on", "sensor_off"), _window(sensor, dt)), sensor_zero=int(sensor["mode"] == "zero"))
     if motor := f.get("motor_fault"):
