@@ -288,24 +288,21 @@ def control(k, c, s, ctl, law_fn):
         sa, ca = math.sin(a_hat), math.cos(a_hat)
         c1, c2, c3, c4 = c["c1"], c["c2"], c["c3"], c["c4"]
         law = c["law"]
-        if law == 0:
-            tau1, tau2, xd8, z = laws.paper_law(
-                c1, c2, c3, c4, gains, th_hat, om_hat, v_hat, a_hat, ad_hat, sa, ca, th_ref, inner_al, x
-            )  # fmt: skip
-            for j in range(8):
-                x_dot[j] = xd8[j]
-        elif law == 1:
-            tau1, tau2, xd8, z = laws.weighted_law(
-                c1, c2, c3, c4, gains, th_hat, om_hat, v_hat, a_hat, ad_hat, sa, ca, th_ref, inner_al, x
-            )  # fmt: skip
-            for j in range(8):
-                x_dot[j] = xd8[j]
-        else:
+        if law == 2:
             tau1, tau2, xd13, z = laws.full_law(
                 c1, c2, c3, c4, gains, th_hat, om_hat, v_hat, a_hat, ad_hat, sa, ca, th_ref, inner_al, x, c["radius"]
             )  # fmt: skip
             for j in range(13):
                 x_dot[j] = xd13[j]
+        else:  # the paper's law (0) or ours with its weight (1): the same arguments and state
+            if law == 0:
+                tau1, tau2, xd8, z = laws.paper_law(c1, c2, c3, c4, gains, th_hat, om_hat, v_hat, a_hat, ad_hat, sa,
+                                                    ca, th_ref, inner_al, x)  # fmt: skip
+            else:
+                tau1, tau2, xd8, z = laws.weighted_law(c1, c2, c3, c4, gains, th_hat, om_hat, v_hat, a_hat, ad_hat,
+                                                       sa, ca, th_ref, inner_al, x)  # fmt: skip
+            for j in range(8):
+                x_dot[j] = xd8[j]
         if c["leakage"] != 0.0 and c["adapt"] == 1:  # sigma-modification (backstepping.py)
             for j in range(n_in):
                 x_dot[j] -= c["leakage"] * (x[j] - x0[j])
