@@ -9,7 +9,7 @@ estimates), the adaptation state and its safeguards.  Three laws (docs/controlle
 ``weighted``  ours: the same regressors, V weighted by m11 and varpi (the former default).
 ``full``      ours: the weighted design with regressors exact for the ``full`` model.
 
-The params object needs the attributes of wipmj.model.WipParams (duck-typed, so
+The params object needs the attributes of wipmj.robot.model.WipParams (duck-typed, so
 this package never imports MuJoCo).
 """
 

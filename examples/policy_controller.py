@@ -13,7 +13,7 @@ import os
 import numpy as np
 
 from wipmj.api import Output
-from wipmj.mixer import to_generalized
+from wipmj.robot.mixer import to_generalized
 
 
 class PpoPolicy:

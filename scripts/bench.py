@@ -1,9 +1,9 @@
-"""Throughput benchmark: prints JSON (see wipmj/bench.py). Usage: python scripts/bench.py [--repeats N]."""
+"""Throughput benchmark: prints JSON (see wipmj/studies/bench.py). Usage: python scripts/bench.py [--repeats N]."""
 
 import argparse
 import json
 
-from wipmj import bench
+from wipmj.studies import bench
 
 if __name__ == "__main__":
     parser = argparse.ArgumentParser(description=__doc__)

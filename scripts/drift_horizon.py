@@ -10,8 +10,9 @@ slope of a straight line fitted over [0.75 T, T], in % of the estimate's true va
 
 import numpy as np
 
-from wipmj import assembly, claims, scenario
-from wipmj.runner import run_episode
+from wipmj import assembly, scenario
+from wipmj.loop.runner import run_episode
+from wipmj.studies import claims
 
 HORIZONS_S = (60, 120, 300, 600, 1200, 2400)
 

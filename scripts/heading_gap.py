@@ -16,8 +16,10 @@ import re
 import mujoco
 import numpy as np
 
-from wipmj import catalog, compare, model, plants, scenario
-from wipmj.runner import run_episode
+from wipmj import catalog, scenario
+from wipmj.loop.runner import run_episode
+from wipmj.robot import model, plants
+from wipmj.studies import compare
 
 
 class _SlipPlant(plants.MujocoPlant):

@@ -15,9 +15,11 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from tests.test_controllers import sign_mutants  # noqa: E402
-from wipmj import claims, plants, scenario  # noqa: E402
+from wipmj import scenario  # noqa: E402
 from wipmj.catalog import make_controller  # noqa: E402
-from wipmj.runner import run_episode  # noqa: E402
+from wipmj.loop.runner import run_episode  # noqa: E402
+from wipmj.robot import plants
+from wipmj.studies import claims
 
 
 def relative_residuals(law) -> dict:

@@ -16,8 +16,10 @@ import math
 
 import numpy as np
 
-from wipmj import catalog, metrics, plants, scenario
-from wipmj.runner import run_episode
+from wipmj import catalog, scenario
+from wipmj.loop import metrics
+from wipmj.loop.runner import run_episode
+from wipmj.robot import plants
 
 LAWS = ("backstepping", "backstepping-weighted")
 

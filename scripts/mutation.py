@@ -31,27 +31,27 @@ ROOT = Path(__file__).resolve().parents[1]
 PY = sys.executable
 # module -> the default-run tests (in tests/) that exercise it (the README's command runs them all)
 MODULES = {
-    "wipmj/mixer.py": ["test_mixer.py", "test_controllers.py", "test_analytic.py"],
-    "wipmj/estimator.py": ["test_estimator.py", "test_model.py", "test_closed_loop.py"],
-    "wipmj/metrics.py": ["test_metrics.py", "test_runner_memory.py", "test_closed_loop.py"],
-    "wipmj/compare.py": ["test_metrics.py", "test_validate.py"],
-    "wipmj/validate.py": ["test_criteria.py", "test_validate.py", "test_metrics.py"],
-    "wipmj/sweep.py": ["test_sweep.py"],
-    "wipmj/protowire.py": ["test_protowire.py", "test_viewer_schemas.py", "test_logging.py"],
-    "wipmj/mcaplog.py": [
+    "wipmj/robot/mixer.py": ["test_mixer.py", "test_controllers.py", "test_analytic.py"],
+    "wipmj/robot/estimator.py": ["test_estimator.py", "test_model.py", "test_closed_loop.py"],
+    "wipmj/loop/metrics.py": ["test_metrics.py", "test_runner_memory.py", "test_closed_loop.py"],
+    "wipmj/studies/compare.py": ["test_metrics.py", "test_validate.py"],
+    "wipmj/studies/validate.py": ["test_criteria.py", "test_validate.py", "test_metrics.py"],
+    "wipmj/studies/sweep.py": ["test_sweep.py"],
+    "wipmj/logs/protowire.py": ["test_protowire.py", "test_viewer_schemas.py", "test_logging.py"],
+    "wipmj/logs/mcaplog.py": [
         "test_logging.py",
         "test_hostile_logs.py",
         "test_viewer_schemas.py",
         "test_disk_full.py",
         "test_foxglove_live.py",
     ],
-    "wipmj/sensors.py": ["test_sensors.py", "test_faults.py", "test_runner_memory.py"],
-    "wipmj/faults.py": ["test_sensors.py", "test_rates.py", "test_faults.py", "test_runner_memory.py"],
-    "wipmj/analytic.py": ["test_analytic.py", "test_model.py", "test_controllers.py", "test_closed_loop.py"],
-    "wipmj/plants.py": ["test_closed_loop.py", "test_analytic.py", "test_faults.py", "test_engine.py"],
-    "wipmj/records.py": ["test_sensors.py", "test_engine.py", "test_gym.py"],
-    "wipmj/runner.py": ["test_rates.py", "test_runner_memory.py", "test_engine.py", "test_faults.py"],
-    "wipmj/engine.py": [
+    "wipmj/robot/sensors.py": ["test_sensors.py", "test_faults.py", "test_runner_memory.py"],
+    "wipmj/robot/faults.py": ["test_sensors.py", "test_rates.py", "test_faults.py", "test_runner_memory.py"],
+    "wipmj/robot/analytic.py": ["test_analytic.py", "test_model.py", "test_controllers.py", "test_closed_loop.py"],
+    "wipmj/robot/plants.py": ["test_closed_loop.py", "test_analytic.py", "test_faults.py", "test_engine.py"],
+    "wipmj/loop/records.py": ["test_sensors.py", "test_engine.py", "test_gym.py"],
+    "wipmj/loop/runner.py": ["test_rates.py", "test_runner_memory.py", "test_engine.py", "test_faults.py"],
+    "wipmj/loop/engine.py": [
         "test_sensors.py",
         "test_estimator.py",
         "test_rates.py",
@@ -60,15 +60,15 @@ MODULES = {
         "test_faults.py",
         "test_gym.py",
     ],
-    "wipmj/timeline.py": ["test_sensors.py", "test_rates.py", "test_faults.py", "test_engine.py"],
+    "wipmj/loop/timeline.py": ["test_sensors.py", "test_rates.py", "test_faults.py", "test_engine.py"],
     "controllers/laws.py": ["test_controllers.py", "test_claims.py", "test_closed_loop.py"],
     "controllers/backstepping.py": ["test_controllers.py", "test_rates.py", "test_closed_loop.py", "test_batch.py"],
     "controllers/lqr.py": ["test_controllers.py", "test_closed_loop.py", "test_gym.py"],
-    "wipmj/claims.py": ["test_claims.py", "test_claims_criteria.py"],
+    "wipmj/studies/claims.py": ["test_claims.py", "test_claims_criteria.py"],
     "wipmj/__init__.py": ["test_compiled_cache.py", "test_gym.py"],
 }
 # Functions that only draw (their output is a figure people look at, not a number a check reads).
-PRESENTATION = {"wipmj/sweep.py": ("robustness_map",)}
+PRESENTATION = {"wipmj/studies/sweep.py": ("robustness_map",)}
 EXCLUDED_OPERATORS = [
     r"core/ReplaceBinaryOperator_.*_(FloorDiv|Mod|Pow|RShift|LShift|BitOr|BitAnd|BitXor)$",
     r"core/ReplaceBinaryOperator_(FloorDiv|Mod|Pow|RShift|LShift|BitOr|BitAnd|BitXor)_.*",

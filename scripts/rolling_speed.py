@@ -9,7 +9,7 @@ docs/controller.md quote these numbers.
 import numpy as np
 
 from wipmj import assembly, scenario
-from wipmj.runner import run_episode
+from wipmj.loop.runner import run_episode
 
 TIMES_S = (20, 60, 120, 240, 600, 1200)
 

@@ -3,7 +3,7 @@ from pathlib import Path
 
 import pytest
 
-from wipmj.model import DEFAULT_MODEL
+from wipmj.robot.model import DEFAULT_MODEL
 
 
 def variant_xml(
@@ -61,9 +61,11 @@ def variant_xml(
 
 def recorded_episode(path, plant_name="mujoco", duration=2.0, log_rate=None, scenario_name="paper"):
     """Run a paper-scenario episode recorded to MCAP at path; returns the Episode."""
-    from wipmj import catalog, metrics, plants, scenario
+    from wipmj import catalog, scenario
     from wipmj.assembly import episode_sinks
-    from wipmj.runner import run_episode
+    from wipmj.loop import metrics
+    from wipmj.loop.runner import run_episode
+    from wipmj.robot import plants
 
     sc = scenario.replace_duration(scenario.load(scenario_name), duration)
     plant = plants.make_plant(plant_name, None, sc)

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from tests import hand
-from wipmj import analytic, model, modelcheck
+from wipmj.robot import analytic, model, modelcheck
 
 
 @pytest.fixture(scope="module")
@@ -150,7 +150,7 @@ def test_rolling_sensors_are_the_kinematics_of_rolling_without_slip():
     # Left wheel (at +D/2, to the left): its contact travels s - theta D/2, so it turns (s - theta D/2)/R
     # in the world, minus alpha relative to the body it is mounted on; the gyro reads the body-frame
     # rate Ry(alpha)^T (0, 0, omega) + (0, alpha_dot, 0); the orientation is Rz(theta) Ry(alpha).
-    from wipmj import rolling
+    from wipmj.robot import rolling
 
     p = model.extract_params(model.load_model())
     R, D = p.R, p.D

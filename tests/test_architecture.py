@@ -13,8 +13,9 @@ PACKAGES = ("wipmj", "controllers")
 def modules() -> dict[str, Path]:
     found = {}
     for package in PACKAGES:
-        for path in (ROOT / package).glob("*.py"):
-            found[package if path.stem == "__init__" else f"{package}.{path.stem}"] = path
+        for path in (ROOT / package).rglob("*.py"):
+            parts = path.relative_to(ROOT).with_suffix("").parts
+            found[".".join(parts[:-1] if parts[-1] == "__init__" else parts)] = path
     return found
 
 
@@ -79,15 +80,42 @@ def test_the_cycle_finder_finds_one():
     # The check above could pass by finding nothing: an import of the loop from the mixer it calls
     # (the kind of edge runner <-> metrics was) closes a cycle.
     g = graph()
-    g["wipmj.mixer"] = g["wipmj.mixer"] | {"wipmj.runner"}
+    g["wipmj.robot.mixer"] = g["wipmj.robot.mixer"] | {"wipmj.loop.runner"}
     found = cycle(g)
-    assert found is not None and found[0] == found[-1] and {"wipmj.mixer", "wipmj.runner"} <= set(found)
+    assert found is not None and found[0] == found[-1] and {"wipmj.robot.mixer", "wipmj.loop.runner"} <= set(found)
 
 
 def test_controllers_import_nothing_of_the_testbench():
     g = graph()
     leaks = {m: sorted(d for d in deps if d.split(".")[0] != "controllers") for m, deps in g.items()}
     assert {m: d for m, d in leaks.items() if m.startswith("controllers") and d} == {}
+
+
+# The subpackages, each importing only from those before it (and from wipmj's top-level modules).
+PACKAGE_ORDER = ("controllers", "wipmj.robot", "wipmj.loop", "wipmj.logs", "wipmj.studies")
+
+
+def package(module: str) -> str | None:
+    return next((p for p in PACKAGE_ORDER if module == p or module.startswith(p + ".")), None)
+
+
+def backward_imports(g: dict[str, set[str]]) -> list[str]:
+    """The imports of g from a subpackage into one after it in PACKAGE_ORDER."""
+    return [
+        f"{m} -> {d}" for m, deps in sorted(g.items()) for d in sorted(deps)
+        if package(m) and package(d) and PACKAGE_ORDER.index(package(d)) > PACKAGE_ORDER.index(package(m))
+    ]  # fmt: skip
+
+
+def test_the_subpackages_import_one_way():
+    assert backward_imports(graph()) == []
+
+
+def test_the_package_order_check_finds_a_backward_import():
+    # The mixer (robot) calling into the loop would be one.
+    g = graph()
+    g["wipmj.robot.mixer"] = g["wipmj.robot.mixer"] | {"wipmj.loop.engine"}
+    assert backward_imports(g) == ["wipmj.robot.mixer -> wipmj.loop.engine"]
 
 
 @pytest.mark.parametrize("entry", ["wipmj.cli"])
@@ -139,4 +167,4 @@ def foreign_private_reads(path: Path) -> list[str]:
 
 @pytest.mark.parametrize("name", ["engine.py", "runner.py"])
 def test_the_loops_read_no_other_objects_private_attributes(name):
-    assert foreign_private_reads(ROOT / "wipmj" / name) == []
+    assert foreign_private_reads(ROOT / "wipmj" / "loop" / name) == []

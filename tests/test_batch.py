@@ -5,8 +5,10 @@ import json
 
 import pytest
 
-from wipmj import batch, metrics, model, plants, scenario
-from wipmj.runner import run_episode
+from wipmj import scenario
+from wipmj.loop import batch, metrics
+from wipmj.loop.runner import run_episode
+from wipmj.robot import model, plants
 
 VARIANTS = [
     batch.Variant(alpha0_deg=10),

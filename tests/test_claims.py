@@ -8,8 +8,10 @@ from pathlib import Path
 import pytest
 
 from tests.conftest import variant_xml
-from wipmj import catalog, claims, model, scenario
-from wipmj.plants import PLANTS
+from wipmj import catalog, scenario
+from wipmj.robot import model
+from wipmj.robot.plants import PLANTS
+from wipmj.studies import claims
 
 P = model.extract_params(model.load_model())
 
@@ -174,8 +176,8 @@ def test_every_sign_mutant_of_the_papers_laws_fails_a_must_hold_claim(tmp_path):
     import numpy as np
 
     from tests.test_controllers import sign_mutant_modules
-    from wipmj import plants
-    from wipmj.runner import run_episode
+    from wipmj.loop.runner import run_episode
+    from wipmj.robot import plants
 
     sc = scenario.replace_duration(scenario.load("paper"), claims.IDENTITY_S)
     correct = run_episode(plants.make_plant("paper", None, sc), catalog.make_controller("backstepping", P), sc)

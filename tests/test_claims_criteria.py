@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from controllers import laws
-from wipmj import claims
+from wipmj.studies import claims
 
 T_LONG = 1200.0
 
@@ -185,7 +185,7 @@ def test_remark_gains_holds_only_for_better_tracking_paid_in_velocity_and_effort
 
 
 def test_a_model_without_a_positive_varpi_is_refused(monkeypatch):
-    from wipmj import model
+    from wipmj.robot import model
 
     monkeypatch.setattr(model, "load_model", lambda _: None)
     for m22, m33, m23, ok in ((10.0, 2.0, 4.0, True), (10.0, 1.0, 4.0, False), (10.0, 1.6, 4.0, False)):

@@ -4,11 +4,13 @@ import numpy as np
 import pytest
 
 from tests import hand
-from wipmj import catalog, engine, metrics, plants, scenario, timeline
-from wipmj.episode import NO_EXTRAS, record_buffers
-from wipmj.external import ExternalTorques
-from wipmj.runner import run_episode
-from wipmj.sensors import SensorModel
+from wipmj import catalog, scenario
+from wipmj.loop import engine, metrics, timeline
+from wipmj.loop.episode import NO_EXTRAS, record_buffers
+from wipmj.loop.external import ExternalTorques
+from wipmj.loop.runner import run_episode
+from wipmj.robot import plants
+from wipmj.robot.sensors import SensorModel
 
 
 def run(plant_name, controller="backstepping", sc="paper", duration=None, model_path=None):

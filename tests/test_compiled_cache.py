@@ -20,8 +20,9 @@ TOP = Path(wipmj.__file__).resolve().parent.parent
 # tau1 at the first step of the paper scenario on the paper plant, from each engine.
 FIRST_TAU1 = """
 import wipmj
-from wipmj import catalog, plants, scenario
-from wipmj.runner import run_episode
+from wipmj import catalog, scenario
+from wipmj.robot import plants
+from wipmj.loop.runner import run_episode
 sc = scenario.replace_duration(scenario.load("paper"), 0.01)
 taus = []
 for engine in ("python", "compiled"):
@@ -41,8 +42,8 @@ def _python(code: str, cwd: Path, **env: str) -> subprocess.CompletedProcess:
 
 
 def test_the_hashed_sources_are_every_module_the_engine_imports():
-    """Every module of ours reachable from wipmj/engine.py by module-level imports is in the hash."""
-    seen, todo = set(), ["wipmj/engine.py"]
+    """Every module of ours reachable from wipmj/loop/engine.py by module-level imports is in the hash."""
+    seen, todo = set(), ["wipmj/loop/engine.py"]
     while todo:
         name = todo.pop()
         if name in seen:

@@ -13,8 +13,8 @@ import scipy.linalg
 
 from controllers import AdaptiveBackstepping, BacksteppingConfig, RampHeading, Reference, laws
 from tests import hand
-from wipmj import analytic, model
-from wipmj.mixer import Mixer
+from wipmj.robot import analytic, model
+from wipmj.robot.mixer import Mixer
 
 P = model.extract_params(model.load_model())
 MIXER = Mixer(P.R, P.D, P.tau_max)

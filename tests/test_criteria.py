@@ -7,8 +7,9 @@ import numpy as np
 import pytest
 
 from tests.test_metrics import DT, episode
-from wipmj import metrics, validate
+from wipmj.loop import metrics
 from wipmj.scenario import Checks
+from wipmj.studies import validate
 
 ALL = Checks(converge=True, settle=True, rms_tilt_deg=0.5, rolling=True)
 GOOD_GAP = {"rms_alpha_deg": 0.005, "rms_theta_rad": 1e-4, "rms_v_m_s": 0.01, "rms_tau_l_nm": 0.01,

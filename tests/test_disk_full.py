@@ -32,7 +32,7 @@ def test_an_mcap_that_fills_its_disk_is_one_line_exit_2_and_readable_up_to_there
     )  # fmt: skip
     assert r.returncode == 2
     assert r.stderr.strip().splitlines() == [f"wipmj run: error: cannot write {log}: File too large (errno 27)"]
-    from wipmj import mcaplog
+    from wipmj.logs import mcaplog
 
     data = mcaplog.read_log(log, topics={"/truth"})
     assert not data.complete and data.counts["/truth"] > 0  # the chunks before the failure
@@ -59,7 +59,7 @@ def test_a_report_that_cannot_be_written_keeps_the_previous_one(tmp_path, monkey
 def test_a_figure_that_cannot_be_written_is_an_output_error(tmp_path, monkeypatch):
     import matplotlib.figure
 
-    from wipmj import plots
+    from wipmj.studies import plots
 
     def full(self, *args, **kwargs):
         raise OSError(errno.EROFS, "Read-only file system")

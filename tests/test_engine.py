@@ -1,4 +1,4 @@
-"""One loop, two ways: the compiled loop (wipmj.engine) and its Python source give bit-identical episodes."""
+"""One loop, two ways: the compiled loop (wipmj.loop.engine) and its Python source give bit-identical episodes."""
 
 import dataclasses
 import math
@@ -9,9 +9,11 @@ import pytest
 
 from controllers.backstepping import AdaptiveBackstepping
 from controllers.base import LawController, Output
-from wipmj import catalog, engine, metrics, plants, scenario, timeline
-from wipmj.external import ExternalTorques
-from wipmj.runner import run_episode
+from wipmj import catalog, scenario
+from wipmj.loop import engine, metrics, timeline
+from wipmj.loop.external import ExternalTorques
+from wipmj.loop.runner import run_episode
+from wipmj.robot import plants
 
 FIELDS = ("truth", "estimate", "reference", "tau_generalized", "tau_wheels", "saturated", "estimates", "lyapunov")
 EXTRAS = ("sensors", "normal_forces", "qpos", "qvel")

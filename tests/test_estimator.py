@@ -6,8 +6,9 @@ import math
 import numpy as np
 import pytest
 
-from wipmj import engine, records, rolling
-from wipmj.estimator import estimate, nearest_turn
+from wipmj.loop import engine, records
+from wipmj.robot import rolling
+from wipmj.robot.estimator import estimate, nearest_turn
 
 R = 0.2
 

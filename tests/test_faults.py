@@ -7,10 +7,13 @@ import numpy as np
 import pytest
 
 from controllers.base import Output
-from wipmj import batch, catalog, metrics, plants, scenario, validate
+from wipmj import catalog, scenario
 from wipmj.assembly import episode_sinks
-from wipmj.mcaplog import read_log
-from wipmj.runner import run_episode
+from wipmj.logs.mcaplog import read_log
+from wipmj.loop import batch, metrics
+from wipmj.loop.runner import run_episode
+from wipmj.robot import plants
+from wipmj.studies import validate
 
 SURVIVES = [
     "sensor-dropout",

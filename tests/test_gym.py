@@ -12,8 +12,9 @@ gymnasium = pytest.importorskip("gymnasium")
 
 import wipmj.gym_env  # noqa: E402, F401 - registers wipmj/WheeledPendulum-v0
 from controllers.reference import Reference  # noqa: E402
-from wipmj import catalog, model  # noqa: E402
-from wipmj.mixer import Mixer  # noqa: E402
+from wipmj import catalog  # noqa: E402
+from wipmj.robot import model  # noqa: E402
+from wipmj.robot.mixer import Mixer  # noqa: E402
 
 
 @pytest.mark.parametrize("plant", ["mujoco", "full"])

@@ -174,7 +174,7 @@ def test_an_interrupted_run_exits_with_the_signals_code_and_a_complete_log(tmp_p
     out, err = p.communicate(timeout=180)
     assert p.returncode == code, err
     assert "(interrupted: file finished properly)" in out
-    from wipmj import mcaplog
+    from wipmj.logs import mcaplog
 
     assert mcaplog.read_log(log, topics=set()).complete
 

@@ -9,7 +9,7 @@ from google.protobuf import descriptor_pb2
 from mcap.writer import CompressionType, Writer
 
 from tests.conftest import recorded_episode
-from wipmj import mcaplog
+from wipmj.logs import mcaplog
 
 
 @pytest.fixture(scope="module")
@@ -126,7 +126,7 @@ def test_a_zstd_frame_inflating_past_its_chunks_claim_is_refused_without_the_mem
     hostile = tmp_path / "bomb.mcap"
     hostile.write_bytes(data[:chunk] + record + data[chunk + 9 + length :])
     probe = (  # VmHWM: this process's own peak (getrusage's maxrss keeps the forking parent's across exec)
-        "import re, sys; from wipmj import mcaplog; log = mcaplog.read_log(sys.argv[1], topics={'/truth'}); "
+        "import re, sys; from wipmj.logs import mcaplog; log = mcaplog.read_log(sys.argv[1], topics={'/truth'}); "
         "peak = re.search(r'VmHWM:\\s+(\\d+)', open('/proc/self/status').read()).group(1); "
         "print(log.complete, len(log.messages.get('/truth', [])), peak)"
     )

@@ -79,7 +79,7 @@ def test_each_wheel_frame_turns_by_its_encoder_angle(logged):
 
 
 def test_the_log_names_the_commit_that_wrote_it(logged):
-    from wipmj import mcaplog
+    from wipmj.logs import mcaplog
 
     _, path = logged
     head = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, cwd=Path(__file__).parent)
@@ -89,7 +89,7 @@ def test_the_log_names_the_commit_that_wrote_it(logged):
 
 
 def test_our_reader_decodes_every_channel_of_a_complete_log(logged):
-    from wipmj import mcaplog
+    from wipmj.logs import mcaplog
 
     ep, path = logged
     log = mcaplog.read_log(path)
@@ -120,7 +120,7 @@ def test_replay_rrd_scalars_equal_the_mcap_values(logged, tmp_path):
     )
     np.testing.assert_array_equal(series("/plots/wheel_torque/left"), [m["tau_l"] for m in msgs["/control"]])
     # Estimates are shown relative to their true values: varpi(0) = m22 m33 / (M L) - M L of the model.
-    from wipmj import model
+    from wipmj.robot import model
 
     p = model.extract_params(model.load_model())
     varpi_true = p.m22 * p.m33 / p.m23 - p.m23
@@ -259,7 +259,7 @@ def rrd_rows(path) -> dict:
 
 def test_a_replay_in_blocks_is_the_replay_in_one(logged, tmp_path):
     # replay streams the log a block of samples at a time: block edges lose and repeat nothing.
-    from wipmj import rerun_view
+    from wipmj.logs import rerun_view
 
     _, path = logged
     recordings = {}
@@ -324,7 +324,7 @@ def test_a_log_of_the_old_json_format_still_replays(tmp_path, capsys):
     assert "log format 1" in out and "wipmj.Truth (json)" in out
     assert main(["replay", str(old), "--rrd", str(tmp_path / "old.rrd")]) == 0
     assert "replayed 50 samples (0.50 s)" in capsys.readouterr().out
-    from wipmj import mcaplog
+    from wipmj.logs import mcaplog
 
     a = mcaplog.arrays_from_log(mcaplog.read_log(old))
     assert np.degrees(a["truth"][0, 2]) == pytest.approx(10.0)  # the paper's initial tilt, 10 deg
@@ -353,7 +353,8 @@ def test_a_log_cut_between_records_is_incomplete_and_a_whole_one_has_the_summary
     # the file is not complete. The complete file's summary record is the episode's summary.
     import struct
 
-    from wipmj import mcaplog, metrics
+    from wipmj.logs import mcaplog
+    from wipmj.loop import metrics
 
     ep, path = logged
     data = path.read_bytes()

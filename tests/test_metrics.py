@@ -6,8 +6,9 @@ import math
 import numpy as np
 import pytest
 
-from wipmj import compare, metrics
-from wipmj.episode import Episode
+from wipmj.loop import metrics
+from wipmj.loop.episode import Episode
+from wipmj.studies import compare
 
 DT = 0.01
 

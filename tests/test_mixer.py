@@ -3,8 +3,8 @@ B1 tau = [D (tau_r - tau_l) / (2R), (tau_l + tau_r) / R], and the clip at the mo
 
 import pytest
 
-from wipmj import mixer
-from wipmj.mixer import Mixer
+from wipmj.robot import mixer
+from wipmj.robot.mixer import Mixer
 
 R, D, LIM = 0.2, 0.6, 20.0
 

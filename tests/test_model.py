@@ -6,7 +6,7 @@ import mujoco
 import pytest
 
 from tests import hand
-from wipmj import model
+from wipmj.robot import model
 
 
 def test_default_robot_parameters_match_the_design_card():

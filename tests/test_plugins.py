@@ -135,8 +135,8 @@ def test_validate_compares_plugins_with_the_built_ins_side_by_side(tmp_path, cap
 
 
 def test_sweep_runs_a_plugin(tmp_path):
-    from wipmj import sweep
     from wipmj.cli import main
+    from wipmj.studies import sweep
 
     sc = tmp_path / "short.toml"
     sc.write_text('name = "short"\nduration_s = 0.5\n[initial]\nalpha_deg = 5.0\n')
@@ -155,7 +155,8 @@ def test_a_plugin_setting_reaches_the_plugin_and_a_built_in_refuses_it(tmp_path,
     sc.write_text('name = "own"\nduration_s = 0.2\n[controller]\nlam = 2.5\n')
     assert main(["run", str(sc), "--quiet"]) == 2
     assert "[controller] lam: not a setting of backstepping" in capsys.readouterr().err
-    from wipmj import catalog, model, scenario
+    from wipmj import catalog, scenario
+    from wipmj.robot import model
 
     params = model.extract_params(model.load_model())
     ctrl = catalog.make_controller("examples/sliding_mode.py:SlidingMode", params, scenario.load(str(sc)).controller)

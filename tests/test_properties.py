@@ -9,9 +9,10 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from tests.conftest import recorded_episode
-from wipmj import model, scenario
+from wipmj import scenario
 from wipmj.cli import main
-from wipmj.mcaplog import MAGIC
+from wipmj.logs.mcaplog import MAGIC
+from wipmj.robot import model
 
 FAST = settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 

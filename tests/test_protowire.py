@@ -6,8 +6,8 @@ import numpy as np
 from foxglove.messages import FrameTransform, FrameTransforms, Quaternion, Timestamp, Vector3
 from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
 
-from wipmj.mcaplog import _tf_fields
-from wipmj.protowire import Encoder, Field, file_descriptor_set
+from wipmj.logs.mcaplog import _tf_fields
+from wipmj.logs.protowire import Encoder, Field, file_descriptor_set
 
 
 def test_frame_transforms_are_byte_identical_to_foxglove_sdk():
@@ -102,7 +102,7 @@ def test_rows_at_the_size_bound_fit_the_buffer():
     # 20 packed doubles are 160 bytes plus tag and length, a nested
     # message of one double takes a 1-byte length where 5 are reserved. Rows are written back to
     # back into one buffer sized by the bound, so a bound one byte short per row corrupts them.
-    from wipmj.protowire import varint_bytes
+    from wipmj.logs.protowire import varint_bytes
 
     big, n = 1.5 * 2.0**62, 300
     cases = {

@@ -5,8 +5,9 @@ in the period, also after a rate drop), adaptation frozen under saturation, prog
 import numpy as np
 import pytest
 
-from wipmj import catalog, plants, scenario
-from wipmj.runner import run_episode
+from wipmj import catalog, scenario
+from wipmj.loop.runner import run_episode
+from wipmj.robot import plants
 
 BASE = (
     'name = "r"\nduration_s = 1.0\n[initial]\ntheta_rad = -0.1\nalpha_deg = 10.0\nv_m_s = 0.05\n'

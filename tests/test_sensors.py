@@ -5,8 +5,10 @@ import math
 import numpy as np
 import pytest
 
-from wipmj import engine, records, rolling, scenario, sensors, timeline
-from wipmj.sensors import SensorModel, SensorNoise
+from wipmj import scenario
+from wipmj.loop import engine, records, timeline
+from wipmj.robot import rolling, sensors
+from wipmj.robot.sensors import SensorModel, SensorNoise
 
 
 def reading(theta=0.3, alpha=0.05, enc=(0.0123, -0.0123), rates=(1.5, -0.5), gyro=(0.01, 0.02, 0.03)):
@@ -15,7 +17,7 @@ def reading(theta=0.3, alpha=0.05, enc=(0.0123, -0.0123), rates=(1.5, -0.5), gyr
 
 
 class _Stages:
-    """The loop's own fault stages (wipmj/engine.py) on a scenario with these TOML tables, run as Python
+    """The loop's own fault stages (wipmj/loop/engine.py) on a scenario with these TOML tables, run as Python
     step by step on a given reading: the settings and state records as the Python loop holds them."""
 
     def __init__(self, tables: str, dt: float = 1e-3):

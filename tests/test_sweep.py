@@ -9,8 +9,9 @@ import numpy as np
 import pytest
 import scipy.stats
 
-from wipmj import batch, sweep
 from wipmj.cli import main
+from wipmj.loop import batch
+from wipmj.studies import sweep
 
 SHORT = (
     'name = "short"\nduration_s = 3.0\n[initial]\ntheta_rad = -0.1\nalpha_deg = 10.0\nv_m_s = 0.08\n'

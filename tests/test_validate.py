@@ -9,11 +9,13 @@ import sys
 import pytest
 
 from tests import hand
-from wipmj import catalog, plants, validate
+from wipmj import catalog
 from wipmj.cli import main
-from wipmj.mcaplog import read_log
-from wipmj.model import DEFAULT_MODEL
-from wipmj.plants import PLANTS
+from wipmj.logs.mcaplog import read_log
+from wipmj.robot import plants
+from wipmj.robot.model import DEFAULT_MODEL
+from wipmj.robot.plants import PLANTS
+from wipmj.studies import validate
 
 QUICK = ["--suite", "paper", "--jobs", "2", "--log-rate", "50"]  # full 20 s: the RMS criteria are defined over it
 

@@ -8,14 +8,15 @@ import tempfile
 from pathlib import Path
 
 __version__ = "0.2.0"
-# Every module of ours that the compiled engine (wipmj/engine.py) imports at module level: their
+# Every module of ours that the compiled engine (wipmj/loop/engine.py) imports at module level: their
 # functions and constants are compiled into it (tests/test_engine.py checks the list is complete).
 _COMPILED_SOURCES = (
-    "wipmj/engine.py", "wipmj/records.py", "wipmj/episode.py",
-    "wipmj/analytic.py", "wipmj/estimator.py", "wipmj/faults.py", "wipmj/mixer.py",
-    "wipmj/model.py", "wipmj/rolling.py", "wipmj/sensors.py", "wipmj/timeline.py", "controllers/__init__.py",
-    "controllers/base.py", "controllers/backstepping.py", "wipmj/external.py", "controllers/laws.py",
-    "controllers/lqr.py", "controllers/reference.py", "controllers/speed_loop.py",
+    "wipmj/loop/engine.py", "wipmj/loop/records.py", "wipmj/loop/episode.py", "wipmj/loop/timeline.py",
+    "wipmj/loop/external.py", "wipmj/robot/analytic.py", "wipmj/robot/estimator.py", "wipmj/robot/faults.py",
+    "wipmj/robot/mixer.py", "wipmj/robot/model.py", "wipmj/robot/rolling.py", "wipmj/robot/sensors.py",
+    "wipmj/loop/__init__.py", "wipmj/robot/__init__.py", "controllers/__init__.py",
+    "controllers/base.py", "controllers/backstepping.py", "controllers/laws.py", "controllers/lqr.py",
+    "controllers/reference.py", "controllers/speed_loop.py",
 )  # fmt: skip
 
 

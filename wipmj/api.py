@@ -18,9 +18,11 @@ import numpy as np
 
 from controllers.base import LawController, Output
 from controllers.reference import Reference
-from wipmj import assembly, batch, catalog, metrics, model, plants, scenario, timeline
-from wipmj.episode import Episode
-from wipmj.runner import ENGINES, MAX_KEPT_SAMPLES, run_episode
+from wipmj import assembly, catalog, scenario
+from wipmj.loop import batch, metrics, timeline
+from wipmj.loop.episode import Episode
+from wipmj.loop.runner import ENGINES, MAX_KEPT_SAMPLES, run_episode
+from wipmj.robot import model, plants
 
 __all__ = [
     "CONTROLLERS",
@@ -229,8 +231,9 @@ def validate(suite: str = "paper", out: str | Path = "validate-out", robot: Robo
     Writes report.json, report.md, figures and logs to `out` like the command line; ValueError for
     an unknown suite or a model, scenario or controller it refuses.
     """
-    from wipmj import output, study
-    from wipmj import validate as suites
+    from wipmj import output
+    from wipmj.studies import study
+    from wipmj.studies import validate as suites
 
     if suite != "claims" and suite not in suites.SUITES:
         raise ValueError(f"suite {suite!r}: expected one of {', '.join(suites.SUITES)}, claims")

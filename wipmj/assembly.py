@@ -8,7 +8,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from wipmj import catalog, plants, timeline
+from wipmj import catalog
+from wipmj.loop import timeline
+from wipmj.robot import plants
 
 
 def true_estimates(ctrl) -> list[float | None]:
@@ -34,7 +36,7 @@ def episode_sinks(
 ) -> list:
     """The MCAP log and/or live Foxglove server (foxglove=(host, port)) of one episode, and/or its
     Rerun stream (each optional)."""
-    from wipmj import geometry, model
+    from wipmj.robot import geometry, model
 
     sinks = []
     if not (mcap_path or foxglove or rrd_path or spawn or connect):
@@ -43,7 +45,7 @@ def episode_sinks(
     mj = model.load_model(xml_path)
     shapes, offsets = geometry.robot_shapes(mj), geometry.wheel_offsets(mj)
     if mcap_path or foxglove:
-        from wipmj.mcaplog import FoxgloveSink
+        from wipmj.logs.mcaplog import FoxgloveSink
 
         every = max(1, int(round(1.0 / (log_rate * plant.dt)))) if log_rate else 1
         meta = {
@@ -69,7 +71,7 @@ def episode_sinks(
             )
         )
     if rrd_path or spawn or connect:
-        from wipmj import rerun_view
+        from wipmj.logs import rerun_view
 
         rec = rerun_view.open_stream(
             f"wipmj/{sc.name}", rrd=str(rrd_path) if rrd_path else None, spawn=spawn, connect=connect

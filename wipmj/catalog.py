@@ -8,8 +8,8 @@ import numpy as np
 
 from controllers import AdaptiveBackstepping, BacksteppingConfig, Lqr
 from controllers.speed_loop import SpeedLoop
-from wipmj import analytic
-from wipmj.model import WipParams
+from wipmj.robot import analytic
+from wipmj.robot.model import WipParams
 
 DESCRIPTIONS = {
     "backstepping": "the paper's adaptive backstepping, eqs. (19)-(30), (39)-(50) as printed (typos fixed)",

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import errno
+import importlib
 import json
 import math
 import os
@@ -78,7 +79,7 @@ def _check_positive(value: float | None, flag: str, expected: str) -> None:
 
 
 def cmd_model_check(args) -> int:
-    from wipmj import model, modelcheck
+    from wipmj.robot import model, modelcheck
 
     json_path = _writable(args.json, "--json")
     if args.states < 1:
@@ -91,7 +92,9 @@ def cmd_model_check(args) -> int:
 
 
 def cmd_run(args) -> int:
-    from wipmj import assembly, catalog, metrics, plants, scenario, timeline
+    from wipmj import assembly, catalog, scenario
+    from wipmj.loop import metrics, timeline
+    from wipmj.robot import plants
 
     json_path = _writable(args.json, "--json")
     plot_path = _writable(args.plot, "--plot")
@@ -111,7 +114,7 @@ def cmd_run(args) -> int:
     if sum(bool(o) for o in (args.rrd, args.rerun, args.rerun_connect)) > 1:
         raise UsageError("choose one Rerun output: --rrd FILE, --rerun or --rerun-connect URL")
     _check_positive(args.log_rate, "--log-rate", "a rate in Hz > 0")
-    from wipmj.runner import run_episode
+    from wipmj.loop.runner import run_episode
 
     plant, ctrl = assembly.build(args.plant, args.model, args.controller, sc)
     timeline.check(sc, plant.dt, args.log_rate)
@@ -147,19 +150,19 @@ def cmd_run(args) -> int:
     if json_path:
         write_json(json_path, summary)
     if plot_path:
-        from wipmj.plots import plot_episodes
+        from wipmj.studies.plots import plot_episodes
 
         plot_episodes([ep], [f"{args.plant}"], plot_path, title=f"{sc.name}: {args.controller} on {args.plant}")
         print(f"figure: {plot_path}")
     if interrupted:
-        from wipmj import runner
+        from wipmj.loop import runner
 
         return 128 + (runner.interrupt_signal or signal.SIGINT)
     return EXIT_OK if summary["converged"] else EXIT_CHECK_FAILED
 
 
 def cmd_replay(args) -> int:
-    from wipmj import rerun_view
+    from wipmj.logs import rerun_view
 
     rrd_path = _writable(args.rrd, "--rrd")
     if sum(bool(o) for o in (args.rrd, args.rerun, args.rerun_connect)) > 1:
@@ -212,7 +215,7 @@ def recovery_line(log) -> str:
 
 
 def cmd_inspect(args) -> int:
-    from wipmj import mcaplog
+    from wipmj.logs import mcaplog
 
     log = mcaplog.read_log(args.file, topics=set())  # counts, metadata and the /truth span: no message kept
     m = log.meta
@@ -245,7 +248,7 @@ def cmd_inspect(args) -> int:
 
 def cmd_claims(args) -> int:
     """validate --suite claims: the paper's claims, each on every plant (docs/claims.md)."""
-    from wipmj import claims, study
+    from wipmj.studies import claims, study
 
     for case in args.case or []:
         if case not in claims.CLAIMS:
@@ -275,7 +278,8 @@ def _report_dir(args, remedy: str) -> tuple[Path, Path | None]:
     if out.exists() and not out.is_dir():
         raise UsageError(f"--out {str(out)!r} is not a directory")
     json_path = _writable(args.json, "--json")
-    from wipmj import model, timeline
+    from wipmj.loop import timeline
+    from wipmj.robot import model
 
     dt = model.load_model(args.model).opt.timestep  # fail on a bad model before any work
     if args.duration is not None and args.duration < dt:
@@ -300,7 +304,7 @@ def _print_report(out: Path, json_path, report: dict, table: str, extra: str) ->
 
 
 def cmd_validate(args) -> int:
-    from wipmj import study, validate
+    from wipmj.studies import study, validate
 
     if args.suite == "claims":
         return cmd_claims(args)
@@ -340,7 +344,7 @@ def cmd_validate(args) -> int:
 
 
 def cmd_bench(args) -> int:
-    from wipmj import bench
+    from wipmj.studies import bench
 
     if args.repeats < 1:
         raise UsageError(f"--repeats {args.repeats}: expected an integer >= 1")
@@ -358,7 +362,9 @@ MAX_SWEEP_EPISODES = 1_000_000  # the design is held in memory, one dict per epi
 
 
 def cmd_sweep(args) -> int:
-    from wipmj import batch, provenance, scenario, sweep
+    from wipmj import scenario
+    from wipmj.loop import batch
+    from wipmj.studies import provenance, sweep
 
     sc = scenario.load(args.scenario)
     _check_controller(args.controller)
@@ -379,7 +385,7 @@ def cmd_sweep(args) -> int:
             f"--out {str(out)!r} already holds a sweep; pass --resume to continue it or --force to start again"
         )
     if args.model:
-        from wipmj import model
+        from wipmj.robot import model
 
         model.load_model(args.model)
     # Refuse what the batched runner cannot do before any work.
@@ -490,13 +496,14 @@ def _check_controller(spec: str) -> None:
 
 def _trace_episode(sc, controller, model_path, params, path):
     """Re-run one sweep episode alone, recorded to MCAP (the batched run keeps no traces)."""
-    from wipmj import batch, model
-    from wipmj.runner import run_episode
+    from wipmj.loop import batch
+    from wipmj.loop.runner import run_episode
+    from wipmj.robot import model
 
     plant, ctrl, vsc = batch.variant_episode(model.load_model(model_path), sc, controller, batch.Variant(**params))
     sinks = episode_sinks(model_path, plant, ctrl, vsc, mcap_path=path, log_rate=100.0)
     ep = run_episode(plant, ctrl, vsc, sinks=sinks)
-    from wipmj import metrics
+    from wipmj.loop import metrics
 
     for s in sinks:
         s.close(metrics.summarize(ep))
@@ -554,7 +561,8 @@ LISTS = ("scenarios", "controllers", "plants")
 
 def cmd_list(args) -> int:
     """One line per built-in scenario, controller or plant, with its description."""
-    from wipmj import catalog, plants, scenario
+    from wipmj import catalog, scenario
+    from wipmj.robot import plants
 
     if args.what not in LISTS:
         raise UsageError(f"unknown list {args.what!r}; available: {', '.join(LISTS)}")
@@ -597,7 +605,8 @@ def _add_model_check(sub) -> None:
 
 
 def _add_run(sub) -> None:
-    from wipmj import catalog, plants, scenario
+    from wipmj import catalog, scenario
+    from wipmj.robot import plants
 
     run = sub.add_parser(
         "run",
@@ -723,7 +732,7 @@ def _add_sweep(sub) -> None:
         "robustness.png and MCAP traces of the worst episodes.",
         formatter_class=argparse.RawDescriptionHelpFormatter,
         epilog="variables (KEY in --vary KEY=SPEC):\n"
-        + "\n".join(f"  {k:20s} {v}" for k, v in __import__("wipmj.batch", fromlist=["VARIABLES"]).VARIABLES.items())
+        + "\n".join(f"  {k:20s} {v}" for k, v in importlib.import_module("wipmj.loop.batch").VARIABLES.items())
         + "\nSPEC: uniform:LO,HI | grid:LO,HI,K | choice:A,B,... | a number\n"
         "example: wipmj sweep paper --n 1000 --vary rider_mass_factor=uniform:0.5,1.5 --vary alpha0_deg=uniform:0,30",
     )
@@ -791,36 +800,36 @@ def _add_inspect(sub) -> None:
 def _terminate(signum, frame):
     """SIGTERM: like Ctrl-C. Waiting on a pool, the wait raises at its next poll (not here, inside the
     pool's locks); anywhere else, here."""
-    from wipmj import workers
+    from wipmj.studies import workers
 
     if not workers.request_termination():
         raise workers.Terminated()
 
 
 def _interruption(exc: BaseException) -> str:
-    from wipmj.workers import Terminated
+    from wipmj.studies.workers import Terminated
 
     return "terminated (SIGTERM)" if isinstance(exc, Terminated) else "interrupted"
 
 
 def _interrupted_exit(exc: BaseException) -> int:
-    from wipmj.workers import Terminated
+    from wipmj.studies.workers import Terminated
 
     return 128 + (signal.SIGTERM if isinstance(exc, Terminated) else signal.SIGINT)
 
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the console script."""
-    from wipmj.batch import BatchError
-    from wipmj.claims import ClaimsError
-    from wipmj.engine import EngineError
-    from wipmj.mcaplog import LiveError, LogError
-    from wipmj.model import ModelError
+    from wipmj.logs.mcaplog import LiveError, LogError
+    from wipmj.loop.batch import BatchError
+    from wipmj.loop.engine import EngineError
     from wipmj.output import OutputError, RerunError
     from wipmj.plugins import PluginError
+    from wipmj.robot.model import ModelError
     from wipmj.scenario import ScenarioError
-    from wipmj.sweep import SweepError
-    from wipmj.validate import ValidateError
+    from wipmj.studies.claims import ClaimsError
+    from wipmj.studies.sweep import SweepError
+    from wipmj.studies.validate import ValidateError
 
     parser = build_parser()
     args = parser.parse_args(argv)

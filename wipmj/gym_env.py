@@ -1,5 +1,5 @@
 """A Gymnasium environment of the testbench: the episode loop of runner.run_episode, compiled
-(wipmj.engine), with the controller replaced by the agent's wheel torques (docs/gym.md).
+(wipmj.loop.engine), with the controller replaced by the agent's wheel torques (docs/gym.md).
 
     import gymnasium, wipmj.gym_env
     env = gymnasium.make("wipmj/WheeledPendulum-v0", scenario="paper", plant="mujoco")
@@ -27,13 +27,14 @@ from gymnasium import spaces
 from gymnasium.vector import AutoresetMode, VectorEnv
 
 import wipmj
-from wipmj import engine, plants
 from wipmj import scenario as scenarios
-from wipmj.episode import NO_EXTRAS, record_buffers
-from wipmj.external import ExternalTorques
-from wipmj.records import ROW_ESTIMATE, ROW_REFERENCE, ROW_TRUTH
-from wipmj.sensors import SensorModel
-from wipmj.timeline import build as build_timeline
+from wipmj.loop import engine
+from wipmj.loop.episode import NO_EXTRAS, record_buffers
+from wipmj.loop.external import ExternalTorques
+from wipmj.loop.records import ROW_ESTIMATE, ROW_REFERENCE, ROW_TRUTH
+from wipmj.loop.timeline import build as build_timeline
+from wipmj.robot import plants
+from wipmj.robot.sensors import SensorModel
 
 ENV_ID = "wipmj/WheeledPendulum-v0"
 OBS_SIZE = 12

@@ -64,7 +64,7 @@ def load(spec: str, params, overrides: dict | None = None):
 
 def problem(spec: str) -> str | None:
     """What is wrong with a plugin, built for the robot of models/wip.xml and an empty config (None: nothing)."""
-    from wipmj import model
+    from wipmj.robot import model
 
     try:
         load(spec, model.extract_params(model.load_model()), {})

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from wipmj.sensors import SensorNoise
+from wipmj.robot.sensors import SensorNoise
 
 BUILTIN_DIR = Path(__file__).resolve().parent / "scenarios"
 

@@ -1,4 +1,4 @@
-"""Figures of the claims suite: one PNG per claim, the three plants overlaid (wipmj/claims.py)."""
+"""Figures of the claims suite: one PNG per claim, the three plants overlaid (wipmj/studies/claims.py)."""
 
 from __future__ import annotations
 
@@ -10,9 +10,9 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from wipmj import claims  # noqa: E402
 from wipmj.output import save_figure  # noqa: E402
-from wipmj.plants import PLANTS  # noqa: E402
+from wipmj.robot.plants import PLANTS  # noqa: E402
+from wipmj.studies import claims  # noqa: E402
 
 COLORS = {"mujoco": "tab:blue", "full": "tab:orange", "paper": "tab:green"}
 

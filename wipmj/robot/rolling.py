@@ -18,7 +18,7 @@ import mujoco
 import numpy as np
 from numba.extending import register_jitable
 
-from wipmj.model import FREE_JOINT, WHEELS, WipParams
+from wipmj.robot.model import FREE_JOINT, WHEELS, WipParams
 
 
 class Indices:

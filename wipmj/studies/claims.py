@@ -17,9 +17,10 @@ from pathlib import Path
 
 import numpy as np
 
-from wipmj import metrics, workers
-from wipmj.plants import PLANTS
+from wipmj.loop import metrics
 from wipmj.progress import bar
+from wipmj.robot.plants import PLANTS
+from wipmj.studies import workers
 
 CONTROLLER = "backstepping"
 # Boundedness from a finite run: an estimate still settling and one drifting look alike until the
@@ -139,7 +140,7 @@ def plan(duration_s: float | None, long_s: float | None, ids: list[str] | None =
 def run_task(task: Task, model_path: str | None, engine: str = "auto", controller: str = CONTROLLER):
     """Worker: one episode of the controller (no logs)."""
     from wipmj import assembly, scenario
-    from wipmj.runner import MAX_KEPT_SAMPLES, run_episode
+    from wipmj.loop.runner import MAX_KEPT_SAMPLES, run_episode
 
     sc = scenario.replace_duration(scenario.load(task.scenario), task.duration_s)
     plant, ctrl = assembly.build(task.plant, model_path, controller, sc, dict(task.overrides), task.divisor)
@@ -154,7 +155,8 @@ def check_controller(controller: str, model_path: str | None) -> None:
     """ClaimsError unless the controller has the paper law's structure: the claims evaluate its own
     tracking errors (19)-(21), (39)-(41) and Lyapunov functions (31), (51) over its paper-law states."""
     from controllers import laws
-    from wipmj import catalog, model
+    from wipmj import catalog
+    from wipmj.robot import model
 
     ctrl = catalog.make_controller(controller, model.extract_params(model.load_model(model_path)), {})
     missing = [a for a in STRUCTURE if not hasattr(ctrl, a)]
@@ -173,7 +175,7 @@ def check_controller(controller: str, model_path: str | None) -> None:
 
 def check_model(model_path: str | None) -> None:
     """ClaimsError if the robot's parameters make the paper's quantities undefined."""
-    from wipmj import model
+    from wipmj.robot import model
 
     p = model.extract_params(model.load_model(model_path))
     if not p.m23 > 0:
@@ -548,7 +550,8 @@ def run(
     """Run every episode, evaluate the claims, and with draw(episodes, ctrl_for, figures directory)
     -> {claim id: file name} (claim_plots.plot_all, which reads this module) write their figures;
     returns the report dictionary."""
-    from wipmj import catalog, model, plants, scenario
+    from wipmj import catalog, scenario
+    from wipmj.robot import model, plants
 
     check_model(model_path)
     check_controller(controller, model_path)

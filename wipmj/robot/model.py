@@ -17,7 +17,7 @@ import numpy as np
 
 def _default_model() -> Path:
     """models/wip.xml: inside the installed package (wheel), or at the top of the checkout (editable)."""
-    here = Path(__file__).resolve().parent
+    here = Path(__file__).resolve().parent.parent  # the wipmj package
     installed = here / "models" / "wip.xml"
     return installed if installed.exists() else here.parent / "models" / "wip.xml"
 

@@ -20,8 +20,8 @@ import math
 import numpy as np
 from numba.extending import register_jitable
 
-from wipmj.model import WipParams
-from wipmj.rolling import wheel_rate_rows
+from wipmj.robot.model import WipParams
+from wipmj.robot.rolling import wheel_rate_rows
 
 VARIANTS = ("full", "paper")
 

@@ -1,4 +1,4 @@
-"""Many MuJoCo episodes at once: the compiled episode (wipmj.engine) on threads, one MjData each.
+"""Many MuJoCo episodes at once: the compiled episode (wipmj.loop.engine) on threads, one MjData each.
 
 There is no second copy of any law: every episode is runner.run_episode with the compiled
 engine, whose loop releases the GIL, so nthread episodes step in parallel. Everything a single
@@ -17,8 +17,10 @@ import time
 
 import mujoco
 
-from wipmj import catalog, metrics, model, plants, plugins
-from wipmj.runner import run_episode
+from wipmj import catalog, plugins
+from wipmj.loop import metrics
+from wipmj.loop.runner import run_episode
+from wipmj.robot import model, plants
 from wipmj.scenario import Scenario
 
 VARIABLES = {

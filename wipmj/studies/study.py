@@ -17,9 +17,9 @@ def forget_episodes(out: Path) -> None:
 
 def validate(suite: str, out: Path, *, progress=sys.stderr, **options) -> dict:
     """validate.run_suite(suite, out, **options), a figure per case, gaps.png, report.json and report.md."""
-    from wipmj import validate as suites
-    from wipmj.plants import PLANTS
-    from wipmj.plots import plot_episodes, plot_gaps
+    from wipmj.robot.plants import PLANTS
+    from wipmj.studies import validate as suites
+    from wipmj.studies.plots import plot_episodes, plot_gaps
 
     report = suites.run_suite(suite, out, progress=progress, **options)
     episodes = report.pop("_episodes")
@@ -40,8 +40,8 @@ def validate(suite: str, out: Path, *, progress=sys.stderr, **options) -> dict:
 
 def claims(out: Path, *, progress=sys.stderr, **options) -> dict:
     """claims.run(out, **options) with its figures, report.json and report.md."""
-    from wipmj import claim_plots
-    from wipmj import claims as paper_claims
+    from wipmj.studies import claim_plots
+    from wipmj.studies import claims as paper_claims
 
     report = paper_claims.run(out, progress=progress, draw=claim_plots.plot_all, **options)
     _write(out, report, paper_claims.markdown(report))

@@ -15,7 +15,7 @@ from typing import Protocol
 import mujoco
 import numpy as np
 
-from wipmj import analytic, model, rolling, sensors
+from wipmj.robot import analytic, model, rolling, sensors
 
 DESCRIPTIONS = {
     "mujoco": "contact physics: the MJCF robot stepped by MuJoCo, wheels rolling by friction contact",

@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from controllers.base import Output
-from wipmj.mixer import to_generalized
+from wipmj.robot.mixer import to_generalized
 
 
 class ExternalTorques:

@@ -22,9 +22,10 @@ from pathlib import Path
 import numpy as np
 import scipy.stats
 
-from wipmj import batch, workers
+from wipmj.loop import batch
 from wipmj.output import check_replaceable, save_figure, writing
 from wipmj.progress import bar as progress_bar
+from wipmj.studies import workers
 
 COLUMNS = [
     "index",

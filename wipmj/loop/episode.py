@@ -6,7 +6,7 @@ import dataclasses
 
 import numpy as np
 
-from wipmj.sensors import SIZE as SENSOR_SIZE
+from wipmj.robot.sensors import SIZE as SENSOR_SIZE
 
 
 @dataclasses.dataclass

@@ -4,7 +4,7 @@ Every channel is protobuf: the robot's pose as the official foxglove.FrameTransf
 foxglove.SceneUpdate, our own channels (wipmj.Truth, ...) with schemas built from the field tables
 below, so a viewer decodes and plots every field by name. The scenario and the MJCF are attachments,
 the run's settings and summary are metadata. Messages are encoded a whole runner block at a time
-from the recorded arrays (wipmj/protowire.py) and written by foxglove-sdk's MCAP writer; the same
+from the recorded arrays (wipmj/logs/protowire.py) and written by foxglove-sdk's MCAP writer; the same
 foxglove Context serves a WebSocket server when streaming live (docs/logging.md).
 
 Each runner block (0.25 s of simulated time) ends a chunk, so a run killed mid-way leaves a file
@@ -34,8 +34,8 @@ from mcap.records import Attachment, Channel, Chunk, DataEnd, Footer, Message, M
 from mcap.stream_reader import StreamReader
 
 import wipmj
+from wipmj.logs.protowire import Encoder, Field, file_descriptor_set, message_class
 from wipmj.output import OutputError, check_replaceable, writing
-from wipmj.protowire import Encoder, Field, file_descriptor_set, message_class
 
 MAGIC = b"\x89MCAP0\r\n"
 CHUNK_BYTES = 8 * 1024 * 1024  # chunks end after CHUNK_ROWS; the size limit only splits a larger one

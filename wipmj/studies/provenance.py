@@ -20,7 +20,8 @@ def digest(data: bytes) -> str:
 def run_identity(scenario_text: str, model_path: str | Path | None, controller: str, **options) -> dict:
     """The identity of a run (JSON-ready): equal identities mean the same computation."""
     import wipmj
-    from wipmj import model, plugins
+    from wipmj import plugins
+    from wipmj.robot import model
 
     identity = {
         "wipmj": wipmj.__version__,

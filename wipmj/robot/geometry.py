@@ -7,7 +7,7 @@ import dataclasses
 import mujoco
 import numpy as np
 
-from wipmj.model import BODY, WHEELS
+from wipmj.robot.model import BODY, WHEELS
 
 TYPES = {
     int(mujoco.mjtGeom.mjGEOM_BOX): "box",

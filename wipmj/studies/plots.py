@@ -11,7 +11,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from wipmj.episode import Episode  # noqa: E402
+from wipmj.loop.episode import Episode  # noqa: E402
 from wipmj.output import save_figure  # noqa: E402
 
 

@@ -16,8 +16,10 @@ import mujoco
 import mujoco.batch
 import numpy as np
 
-from wipmj import assembly, batch, model, rolling, scenario
-from wipmj.runner import run_episode
+from wipmj import assembly, scenario
+from wipmj.loop import batch
+from wipmj.loop.runner import run_episode
+from wipmj.robot import model, rolling
 
 
 def _raw(mj: mujoco.MjModel, steps: int) -> float:
@@ -34,7 +36,7 @@ def _raw(mj: mujoco.MjModel, steps: int) -> float:
 # Users' controllers, loaded as a user's are (FILE.py:NAME): the PD balancer as a LawController (its
 # law compiled into the loop) and as a plain protocol object (asked as Python at each control tick of
 # the compiled loop). In a source tree.
-EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
+EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
 PLUGIN_COMPILED = f"{EXAMPLES / 'pd_compiled.py'}:PdCompiled"
 PLUGIN_PYTHON = f"{EXAMPLES / 'pd_balancer.py'}:PdBalancer"
 
@@ -56,7 +58,7 @@ def _episode(
 
 def _replay(ep, plant) -> float:
     """Steps/s of an open-loop replay of the episode's own wheel torques, compiled, from the same start."""
-    from wipmj import engine
+    from wipmj.loop import engine
 
     sc = scenario.replace_duration(scenario.load("paper"), ep.t_end_s)
     plant.reset(sc.zeta0, sc.zeta_dot0)
@@ -70,7 +72,7 @@ def _replay(ep, plant) -> float:
 def _batch(n: int, seconds: float, nthread: int, replay: bool = False) -> float:
     """Sim-steps/s of n paper episodes of the paper's law on nthread threads (compiled engine, set-up
     included), or of the open-loop replay of their own torques (replay=True, the physics work alone)."""
-    from wipmj import engine
+    from wipmj.loop import engine
 
     sc = scenario.replace_duration(scenario.load("paper"), seconds)
     rng = np.random.default_rng(0)
@@ -197,6 +199,6 @@ def run(repeats: int = 3, seconds: float = 20.0, n_batch: int = 32, nthread: int
             "batch_episode_s": batch_s,
             "controller": "backstepping",
             "scenario": "paper",
-            "engine": "compiled (wipmj.engine) unless named python",
+            "engine": "compiled (wipmj.loop.engine) unless named python",
         },
     }

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from wipmj.episode import Episode
+from wipmj.loop.episode import Episode
 
 # A model stops predicting the experiment once it differs by more than the success criterion
 # itself (metrics.TILT_TOL_DEG, metrics.HEADING_TOL_RAD) or by 0.1 m/s in speed.

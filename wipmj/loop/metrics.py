@@ -7,7 +7,7 @@ import math
 import numba
 import numpy as np
 
-from wipmj.episode import Episode
+from wipmj.loop.episode import Episode
 
 TILT_TOL_DEG = 0.5  # converged: |alpha| below this ...
 HEADING_TOL_RAD = 0.01  # ... and |theta - theta_d| below this, for the rest of the episode

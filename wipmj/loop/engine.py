@@ -4,7 +4,7 @@
 estimate, reference, control, mixer and adaptation, actuator, record, plant step — each a small
 function that numba compiles (`register_jitable`) and that runs as plain Python too. `Loop` is the
 engine's boundary: it takes documented inputs (plant, controller, scenario, timeline, law), checks
-them once, fills the settings record (wipmj/records.py) and calls `run_block` compiled, or its
+them once, fills the settings record (wipmj/loop/records.py) and calls `run_block` compiled, or its
 Python source (`compiled=False`: the readable reference, to step through in a debugger). Both give
 bit-identical episodes (tests/test_engine.py).
 
@@ -38,9 +38,9 @@ from controllers.base import LawController
 from controllers.lqr import Lqr
 from controllers.reference import Reference
 from controllers.speed_loop import SpeedLoop
-from wipmj import analytic, estimator, faults, mixer, records, rolling, sensors, timeline
-from wipmj.external import ExternalTorques
-from wipmj.records import (
+from wipmj.loop import records, timeline
+from wipmj.loop.external import ExternalTorques
+from wipmj.loop.records import (
     CTRL_BACKSTEPPING,
     CTRL_EXTERNAL,
     CTRL_LAW,
@@ -63,7 +63,8 @@ from wipmj.records import (
     ROW_TRUTH,
     ROW_WHEELS,
 )  # fmt: skip
-from wipmj.sensors import SIZE as SENSOR_SIZE
+from wipmj.robot import analytic, estimator, faults, mixer, rolling, sensors
+from wipmj.robot.sensors import SIZE as SENSOR_SIZE
 
 
 def _libmujoco_path() -> str:
@@ -114,7 +115,7 @@ W_BADQPOS, W_BADQVEL, W_BADQACC = _BAD_WARNINGS
 
 @register_jitable
 def apply_events(k, c, s, mj):
-    """Payload, push and kick on their steps (wipmj/timeline.py): a payload scales the body's mass
+    """Payload, push and kick on their steps (wipmj/loop/timeline.py): a payload scales the body's mass
     and inertia; a push or kick holds a force at the CoM, along the heading or to its left."""
     madr, dadr, qpos, qvel, ctrl, sd, cols, xfrc, body_mass, body_inertia, cfrc, warnings = mj
     mujoco_plant = c["plant"] == PLANT_MUJOCO
@@ -176,7 +177,7 @@ def take_truth(c, s, mj, an):
 
 @register_jitable
 def read_sensors(c, mj, an, y):
-    """The exact sensor vector y (wipmj/sensors.py layout): MuJoCo's sensordata, or the ideal rolling
+    """The exact sensor vector y (wipmj/robot/sensors.py layout): MuJoCo's sensordata, or the ideal rolling
     robot's readings in the analytic state."""
     madr, dadr, qpos, qvel, ctrl, sd, cols, xfrc, body_mass, body_inertia, cfrc, warnings = mj
     if c["plant"] == PLANT_MUJOCO:
@@ -220,7 +221,7 @@ def sensor_faults(k, c, s, sig):
 
 @register_jitable
 def estimate(c, s, y):
-    """zeta_hat, zeta_dot_hat into s["estimate"] (wipmj/estimator.py; offsets and the heading's turn
+    """zeta_hat, zeta_dot_hat into s["estimate"] (wipmj/robot/estimator.py; offsets and the heading's turn
     from the first reading)."""
     if s["est_init"] == 0.0:
         wrapped, a0 = rolling.yaw_pitch(y[3:7])
@@ -258,7 +259,7 @@ def control(k, c, s, ctl, law_fn):
     th_hat, a_hat, om_hat, v_hat, ad_hat = est[0], est[2], est[3], est[4], est[5]
     th_ref, al_ref = s["th_ref"], s["al_ref"]
     kind = c["ctrl"]
-    if kind == CTRL_EXTERNAL:  # wheel torques set from outside (wipmj/external.py)
+    if kind == CTRL_EXTERNAL:  # wheel torques set from outside (wipmj/loop/external.py)
         tau1, tau2 = mixer.to_generalized(c["R"], c["D"], s["ext_l"], s["ext_r"])
         lyap = 0.0
     elif kind == CTRL_LAW and law_fn is not None:  # LawController.output's arguments, then its law
@@ -593,13 +594,13 @@ class Loop:
     """One episode's loop: its settings, state and arrays, run block by block compiled or as Python.
 
     Inputs: the plant (MujocoPlant: its MjModel/MjData are stepped in place; AnalyticPlant: its state),
-    the controller, the scenario, its timeline (wipmj/timeline.py), the sensor model, record_every
+    the controller, the scenario, its timeline (wipmj/loop/timeline.py), the sensor model, record_every
     (the extras every this many steps, 0 never) and compiled. The controller's law is a value: built-in,
     a LawController's compiled law (compile_law), or Python, asked at each control tick.
     """
 
     def __init__(self, plant, controller, scenario, tl, sensor_model, record_every: int, compiled: bool = True):
-        from wipmj import plants
+        from wipmj.robot import plants
 
         self.compiled = compiled
         if compiled:

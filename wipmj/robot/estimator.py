@@ -14,7 +14,7 @@ import math
 
 from numba.extending import register_jitable
 
-from wipmj.rolling import yaw_pitch
+from wipmj.robot.rolling import yaw_pitch
 
 
 @register_jitable

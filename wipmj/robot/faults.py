@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from numba.extending import register_jitable
 
-from wipmj import sensors
+from wipmj.robot import sensors
 
 
 @register_jitable

@@ -1,4 +1,4 @@
-"""Episode runner: one episode of the loop (wipmj.engine), its blocks handed to the sinks.
+"""Episode runner: one episode of the loop (wipmj.loop.engine), its blocks handed to the sinks.
 
 Each step is recorded into a buffer of one block (BLOCK_S of simulated time); nothing is encoded
 or logged inside the loop. At the end of each block the sinks get it, the running summary takes
@@ -17,12 +17,12 @@ import threading
 import numpy as np
 
 from controllers.base import LawController
-from wipmj.engine import DIVERGED, FELL, RUNNING, ControllerError, LawError, Loop, compile_law, has_compiled_law
-from wipmj.episode import LAYOUT, NO_EXTRAS, Episode, record_buffers, views
-from wipmj.plants import MujocoPlant, Plant
+from wipmj.loop.engine import DIVERGED, FELL, RUNNING, ControllerError, LawError, Loop, compile_law, has_compiled_law
+from wipmj.loop.episode import LAYOUT, NO_EXTRAS, Episode, record_buffers, views
+from wipmj.loop.timeline import build as build_timeline
+from wipmj.robot.plants import MujocoPlant, Plant
+from wipmj.robot.sensors import SensorModel
 from wipmj.scenario import Scenario
-from wipmj.sensors import SensorModel
-from wipmj.timeline import build as build_timeline
 
 # The signal that interrupted the last episode of this process (SIGINT or SIGTERM; None: none did).
 interrupt_signal: int | None = None
@@ -78,7 +78,7 @@ def run_episode(
     keep=0, so memory stays constant at any duration. Ctrl-C ends the episode as "interrupted"
     after the last complete block.
 
-    engine: the one loop (wipmj.engine) "compiled", or run as "python" from the same source (the
+    engine: the one loop (wipmj.loop.engine) "compiled", or run as "python" from the same source (the
     readable reference); "auto" is compiled, or Python for a LawController whose law does not compile.
     """
     compiled = _choose_engine(controller, engine) == "compiled"
@@ -158,7 +158,7 @@ ERROR = -1  # a Python controller's exception ended the episode
 
 def _hand_back(plant, loop, scenario, tl, stop) -> None:
     """The plant's own bookkeeping, as the loop leaves it (it moved the plant's state in place)."""
-    from wipmj import model
+    from wipmj.robot import model
 
     payload_done = 0 <= tl.payload_at <= stop
     if isinstance(plant, MujocoPlant):
@@ -175,7 +175,7 @@ class _Collector:
     are reused."""
 
     def __init__(self, buffers, sinks, dt: float, n: int, keep: int):
-        from wipmj.metrics import Running
+        from wipmj.loop.metrics import Running
 
         self.buf, self.extra_buf, self.rec = buffers
         self.k_state = self.buf.shape[1] - sum(w for _, w in LAYOUT)

@@ -21,7 +21,7 @@ NONE = -1  # the step of an event or fault window the scenario does not have
 @dataclasses.dataclass(frozen=True)
 class Timeline:
     """The scenario's events and fault windows in steps, with their magnitudes: each field is the
-    loop's setting of the same name (wipmj/records.py, SETTINGS), copied there as it is."""
+    loop's setting of the same name (wipmj/loop/records.py, SETTINGS), copied there as it is."""
 
     steps: int  # physics steps in the episode
     control_every: int  # the control period in steps (control_rate_hz; 1: every step)
@@ -141,7 +141,7 @@ def _window(fault: dict, dt: float) -> tuple[int, int]:
 
 
 def settings(tl: Timeline) -> dict:
-    """The loop's settings of the timeline (wipmj/records.py: the same names)."""
+    """The loop's settings of the timeline (wipmj/loop/records.py: the same names)."""
     out = dataclasses.asdict(tl)
     del out["steps"]
     return out

@@ -19,8 +19,8 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
-from wipmj import analytic, rolling
-from wipmj.model import WipParams, extract_params
+from wipmj.robot import analytic, rolling
+from wipmj.robot.model import WipParams, extract_params
 
 TILT_MAX = np.deg2rad(30.0)
 RATE_MAX = np.array([1.0, 1.0, 1.0])  # |omega| rad/s, |v| m/s, |alpha_dot| rad/s

@@ -20,8 +20,8 @@ import rerun.blueprint as rrb  # noqa: E402
 if _USER_RUST_LOG is None:
     del os.environ["RUST_LOG"]  # not for a spawned viewer
 
-from wipmj.geometry import quat_about_y  # noqa: E402
 from wipmj.output import RerunError  # noqa: E402
+from wipmj.robot.geometry import quat_about_y  # noqa: E402
 
 TIMELINE = "sim_time"
 
@@ -197,7 +197,8 @@ def replay(path, open_recording, rows: int = 4000, progress=None):
     at a time (memory does not grow with the log's length); returns (log, the recording, samples replayed). The
     recording is opened once the log's model is read, so a log that is no episode writes nothing;
     rows: samples per block; progress(samples so far, log) after each."""
-    from wipmj import geometry, mcaplog, model
+    from wipmj.logs import mcaplog
+    from wipmj.robot import geometry, model
 
     view = {}
 

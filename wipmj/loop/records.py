@@ -1,6 +1,6 @@
 """The episode loop's named records: its settings and its state, each one numpy structured dtype.
 
-The loop (wipmj/engine.py) reads and writes them by field name, `c["dt"]`, `s["tau1"]`, both when
+The loop (wipmj/loop/engine.py) reads and writes them by field name, `c["dt"]`, `s["tau1"]`, both when
 numba compiles it (a record of the structured array: each name is a fixed offset) and when it runs
 as Python (a dict with the same names, ~30x faster to index than a numpy record). The recorded row
 is episode.LAYOUT / EXTRAS; its column offsets are below, from that one definition.
@@ -12,8 +12,8 @@ import dataclasses
 
 import numpy as np
 
-from wipmj.episode import EXTRAS, LAYOUT
-from wipmj.timeline import Timeline
+from wipmj.loop.episode import EXTRAS, LAYOUT
+from wipmj.loop.timeline import Timeline
 
 # Plant and controller codes (settings "plant", "ctrl", "law").
 PLANT_MUJOCO, PLANT_FULL, PLANT_PAPER = 0, 1, 2
@@ -34,7 +34,7 @@ SETTINGS = np.dtype(
         ("record_every", _i),  # the extras (sensors, contacts, MuJoCo coordinates) every this many steps, 0 never
         # the timeline's events and fault windows (steps) and magnitudes: its fields, by their names
         *[(f.name, _i if f.type == "int" else _f) for f in dataclasses.fields(Timeline) if f.name != "steps"],
-        # sensors (wipmj/sensors.py)
+        # sensors (wipmj/robot/sensors.py)
         ("ideal", _i), ("counts", _i),
         ("gyro_bias", _f), ("gyro_noise", _f), ("pitch_bias_deg", _f), ("pitch_noise_deg", _f), ("enc_noise", _f),
         # MuJoCo indices (the analytic plants have none)
@@ -62,7 +62,7 @@ STATE = np.dtype(
         ("push_f", _f, 2), ("kick_f", _f, 2),  # world-frame forces on the body [N] (MuJoCo)
         ("force", _f), ("lateral", _f),  # forward and lateral force [N] (analytic)
         ("q_count", _f), ("q_head", _f),  # the actuator delay's queue
-        ("ext_l", _f), ("ext_r", _f),  # torques set from outside (Gymnasium; wipmj/external.py)
+        ("ext_l", _f), ("ext_r", _f),  # torques set from outside (Gymnasium; wipmj/loop/external.py)
         ("phase", _i),  # where a step resumes after a Python controller's tick: 0 start, 1 mixer, 2 after projection
         ("truth", _f, 6), ("estimate", _f, 6), ("th_ref", _f, 4), ("al_ref", _f, 4),  # this step's signals
     ]

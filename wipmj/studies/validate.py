@@ -18,13 +18,15 @@ import mujoco
 import numpy as np
 
 import wipmj
-from wipmj import compare, metrics, provenance, scenario, workers
-from wipmj.mcaplog import git_commit
-from wipmj.model import DEFAULT_MODEL
+from wipmj import scenario
+from wipmj.logs.mcaplog import git_commit
+from wipmj.loop import metrics
 from wipmj.output import atomic
-from wipmj.plants import PLANTS
 from wipmj.progress import bar
+from wipmj.robot.model import DEFAULT_MODEL
+from wipmj.robot.plants import PLANTS
 from wipmj.scenario import BUILTIN_DIR, SLIP_FRICTION
+from wipmj.studies import compare, provenance, workers
 
 
 def builtin_path(name: str) -> Path | None:
@@ -211,7 +213,7 @@ def save_episode(path: Path, ep, summary: dict, identity: dict | None = None) ->
 def load_episode(path: Path):
     """(episode, summary, identity) saved by save_episode, or None if the file is missing or damaged
     (identity None if it was saved without one)."""
-    from wipmj.episode import Episode
+    from wipmj.loop.episode import Episode
 
     try:
         with np.load(path, allow_pickle=False) as z:
@@ -234,7 +236,7 @@ def load_episode(path: Path):
 def run_one(task: dict) -> dict:
     """Worker: one episode; saves it (for --resume) and returns it with its summary, or the error."""
     from wipmj import assembly, scenario
-    from wipmj.runner import run_episode
+    from wipmj.loop.runner import run_episode
 
     try:
         sc = scenario.load(task["scenario"])

@@ -1,0 +1,1 @@
+"""Logs and live views: MCAP channels, writer and reader, protobuf encoding, Rerun."""
