@@ -52,6 +52,7 @@ MODULES = {
     "wipmj/loop/records.py": ["test_sensors.py", "test_engine.py", "test_gym.py"],
     "wipmj/loop/runner.py": ["test_rates.py", "test_runner_memory.py", "test_engine.py", "test_faults.py"],
     "wipmj/loop/engine.py": [
+        "test_timeline.py",
         "test_sensors.py",
         "test_estimator.py",
         "test_rates.py",
@@ -60,7 +61,13 @@ MODULES = {
         "test_faults.py",
         "test_gym.py",
     ],
-    "wipmj/loop/timeline.py": ["test_sensors.py", "test_rates.py", "test_faults.py", "test_engine.py"],
+    "wipmj/loop/timeline.py": [
+        "test_timeline.py",
+        "test_sensors.py",
+        "test_rates.py",
+        "test_faults.py",
+        "test_engine.py",
+    ],
     "controllers/laws.py": ["test_controllers.py", "test_claims.py", "test_closed_loop.py"],
     "controllers/backstepping.py": ["test_controllers.py", "test_rates.py", "test_closed_loop.py", "test_batch.py"],
     "controllers/lqr.py": ["test_controllers.py", "test_closed_loop.py", "test_gym.py"],
