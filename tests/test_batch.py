@@ -60,3 +60,10 @@ def test_batch_runs_what_single_episodes_run_noise_and_faults_included():
     one = batch.run_batch(sc, "backstepping-full", VARIANTS[:2], nthread=1)
     two = batch.run_batch(sc, "backstepping-full", VARIANTS[:2], nthread=2)
     assert json.dumps(one) == json.dumps(two)  # NaN (no samples after 10 s) compares equal as text
+
+
+def test_the_compiled_loop_releases_the_gil():
+    # batch.run_batch runs episodes on threads: they step in parallel only if the loop lets go of the GIL.
+    from wipmj.loop import engine
+
+    assert engine._run_block_compiled.targetoptions["nogil"] is True

@@ -102,6 +102,7 @@ def test_an_edited_law_is_compiled_anew_under_a_fixed_NUMBA_CACHE_DIR(tmp_path):
     env = {"NUMBA_CACHE_DIR": str(tmp_path / "cache"), "PYTHONPATH": str(src)}
     before = _python(FIRST_TAU1, tmp_path, **env)
     assert before.returncode == 0, before.stderr
+    assert before.stderr.count("wipmj: compiling the simulation engine") == 1  # said once, when it compiles
     where, python_before, compiled_before = before.stdout.split()
     assert Path(where).is_relative_to(src) and python_before == compiled_before
     laws = src / "controllers" / "laws.py"
@@ -110,6 +111,9 @@ def test_an_edited_law_is_compiled_anew_under_a_fixed_NUMBA_CACHE_DIR(tmp_path):
     laws.write_text(laws.read_text().replace(line, line.replace("- z1 +", "+ z1 +")))
     after = _python(FIRST_TAU1, tmp_path, **env)
     assert after.returncode == 0, after.stderr
+    assert after.stderr.count("wipmj: compiling the simulation engine") == 1  # the edit: compiled anew
+    again = _python(FIRST_TAU1, tmp_path, **env)
+    assert again.stdout == after.stdout and "compiling" not in again.stderr  # loaded from the cache
     _, python_after, compiled_after = after.stdout.split()
     assert python_after != python_before  # the edit matters at the first step (z1 = -0.1 rad there)
     assert compiled_after == python_after

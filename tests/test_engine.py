@@ -28,13 +28,33 @@ class _Recorder:
         pass
 
 
-def both(sc, controller, plant_name):
+def _own_output(ctrl):
+    """The controller as a subclass of its own class that changes nothing: the loop cannot take it for
+    the built-in, so it asks its own Python output() and project() at each control tick."""
+    ctrl.__class__ = type(f"Own{type(ctrl).__name__}", (type(ctrl),), {})
+    return ctrl
+
+
+def both(sc, controller, plant_name, own=False):
+    """The episode run as Python and compiled (and, own=True, with the controller's own output())."""
     eps = []
-    for name in ("python", "compiled"):
+    for name, own_output in (("python", False), ("compiled", False), ("compiled", True))[: 3 if own else 2]:
         plant = plants.make_plant(plant_name, None, sc)
         ctrl = catalog.make_controller(controller, plant.params, sc.controller)
+        ctrl = _own_output(ctrl) if own_output else ctrl
         eps.append(run_episode(plant, ctrl, sc, sinks=[_Recorder()], engine=name))
     return eps
+
+
+def assert_close(a, b):
+    """The same episode to 1e-9 relative: the loop's built-in law against the controller's own output()
+    (the same equations written twice, in engine.control and in controllers/, numpy against scalars)."""
+    assert (a.status, a.n) == (b.status, b.n)
+    for field in FIELDS + EXTRAS:
+        x, y = getattr(a, field).astype(float), getattr(b, field).astype(float)
+        assert np.array_equal(np.isnan(x), np.isnan(y)), field
+        finite = ~np.isnan(x)
+        np.testing.assert_allclose(y[finite], x[finite], rtol=1e-9, atol=1e-12, err_msg=field)
 
 
 def assert_same(a, b):
@@ -51,7 +71,9 @@ def assert_same(a, b):
 @pytest.mark.parametrize("plant_name", plants.PLANTS)
 @pytest.mark.parametrize("controller", catalog.CONTROLLERS)
 def test_every_controller_on_every_plant_is_the_same_on_both_engines(controller, plant_name):
-    assert_same(*both(scenario.replace_duration(scenario.load("paper"), 2.0), controller, plant_name))
+    python, compiled, own = both(scenario.replace_duration(scenario.load("paper"), 2.0), controller, plant_name, True)
+    assert_same(python, compiled)
+    assert_close(own, compiled)
 
 
 def through_its_events(sc):
@@ -70,7 +92,11 @@ def test_every_scenario_is_the_same_on_both_engines(name):
     # Every event and fault of the scenario happens (payload, push, kick at 5-8 s, faults).
     sc = through_its_events(scenario.load(name))
     for plant_name in ("mujoco", "paper"):
-        assert_same(*both(sc, "backstepping-safe" if name == "noisy-sensors" else "backstepping", plant_name))
+        python, compiled, own = both(
+            sc, "backstepping-safe" if name == "noisy-sensors" else "backstepping", plant_name, True
+        )
+        assert_same(python, compiled)
+        assert_close(own, compiled)
 
 
 @pytest.mark.slow
@@ -79,7 +105,9 @@ def test_full_matrix_scenario_controller_plant(name):
     sc = scenario.load(name)
     for controller in catalog.CONTROLLERS:
         for plant_name in plants.PLANTS:
-            assert_same(*both(sc, controller, plant_name))
+            python, compiled, own = both(sc, controller, plant_name, True)
+            assert_same(python, compiled)
+            assert_close(own, compiled)
 
 
 class _Custom:

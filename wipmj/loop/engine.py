@@ -582,7 +582,7 @@ def _announce_compilation() -> None:
     global _announced
     cache = os.environ.get("NUMBA_CACHE_DIR", "")
     if not _announced and not glob.glob(os.path.join(cache, "**", "engine*run_block*.nbi"), recursive=True):
-        sys.stderr.write("wipmj: compiling the simulation engine (once after install or upgrade, ~10 s) ...\n")
+        sys.stderr.write("wipmj: compiling the simulation engine (once after install or upgrade, ~15 s) ...\n")
         sys.stderr.flush()
     _announced = True
 
