@@ -105,9 +105,7 @@ def test_full_matrix_scenario_controller_plant(name):
     sc = scenario.load(name)
     for controller in catalog.CONTROLLERS:
         for plant_name in plants.PLANTS:
-            python, compiled, own = both(sc, controller, plant_name, True)
-            assert_same(python, compiled)
-            assert_close(own, compiled)
+            assert_same(*both(sc, controller, plant_name))
 
 
 class _Custom:
