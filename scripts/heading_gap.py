@@ -22,24 +22,31 @@ from wipmj.robot import model, plants
 from wipmj.studies import compare
 
 
-class _SlipPlant(plants.MujocoPlant):
-    """MujocoPlant that records the contact-point velocity of each wheel after every step."""
+class _EveryStep:
+    """A sink that asks the loop for the MuJoCo coordinates of every step."""
 
-    def __init__(self, mj_model):
-        super().__init__(mj_model)
-        self.slip = []
-        self._wheels = [mujoco.mj_name2id(mj_model, mujoco.mjtObj.mjOBJ_BODY, w) for w in model.WHEELS]
+    log_every = 1
 
-    def step(self, tau_l, tau_r):
-        super().step(tau_l, tau_r)
-        heading = self.truth()[0][0]
-        c, s = np.cos(heading), np.sin(heading)
-        row, res = [], np.zeros(6)
-        for b in self._wheels:
-            mujoco.mj_objectVelocity(self.model, self.data, mujoco.mjtObj.mjOBJ_BODY, b, res, 0)
-            vc = res[3:] + np.cross(res[:3], [0.0, 0.0, -self.params.R])
-            row += [c * vc[0] + s * vc[1], -s * vc[0] + c * vc[1]]
-        self.slip.append(row)
+    def block(self, rec, start, stop):
+        pass
+
+
+def contact_slip(plant: plants.MujocoPlant, ep) -> np.ndarray:
+    """(n, 4): each wheel's contact-point velocity, forward and lateral in the heading frame [m/s],
+    from the episode's recorded MuJoCo coordinates (set back into MjData, mj_forward, mj_objectVelocity)."""
+    m, d, idx = plant.model, mujoco.MjData(plant.model), plant.idx
+    wheels = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, w) for w in model.WHEELS]
+    out, res = np.empty((ep.n, 4)), np.zeros(6)
+    for k in range(ep.n):
+        d.qpos[idx.root_qpos : idx.root_qpos + 7], d.qpos[idx.wheel_qpos] = ep.qpos[k, :7], ep.qpos[k, 7:]
+        d.qvel[idx.root_dof : idx.root_dof + 6], d.qvel[idx.wheel_dof] = ep.qvel[k, :6], ep.qvel[k, 6:]
+        mujoco.mj_forward(m, d)
+        c, s = np.cos(ep.truth[k, 0]), np.sin(ep.truth[k, 0])
+        for i, b in enumerate(wheels):
+            mujoco.mj_objectVelocity(m, d, mujoco.mjtObj.mjOBJ_BODY, b, res, 0)
+            vc = res[3:] + np.cross(res[:3], [0.0, 0.0, -plant.params.R])
+            out[k, 2 * i : 2 * i + 2] = c * vc[0] + s * vc[1], -s * vc[0] + c * vc[1]
+    return out
 
 
 def _with_timeconst(xml: str, timeconst: float) -> mujoco.MjModel:
@@ -58,14 +65,16 @@ def main() -> None:
     path = args.model or model.DEFAULT_MODEL
     xml = open(path, encoding="utf-8").read()
 
-    def episode(plant):
-        return run_episode(plant, catalog.make_controller(args.controller, plant.params, sc.controller), sc)
+    def episode(plant, sinks=()):
+        return run_episode(
+            plant, catalog.make_controller(args.controller, plant.params, sc.controller), sc, sinks=sinks
+        )
 
     full = episode(plants.make_plant("full", args.model, sc))
-    slipping = _SlipPlant(model.load_model(args.model))
-    physics = episode(slipping)
-    s = np.array(slipping.slip)
-    explained = np.cumsum((s[:, 2] - s[:, 0]) / slipping.params.D) * slipping.dt
+    mj_plant = plants.MujocoPlant(model.load_model(args.model))
+    physics = episode(mj_plant, [_EveryStep()])
+    s = contact_slip(mj_plant, physics)
+    explained = np.cumsum((s[:, 2] - s[:, 0]) / mj_plant.params.D) * mj_plant.dt
     n = min(physics.n, full.n)
     gap = physics.truth[:n, 0] - full.truth[:n, 0]
     k = int(np.argmax(np.abs(gap)))
