@@ -171,3 +171,18 @@ def test_a_saturated_gyro_reads_at_most_its_range_from_its_time_on(engine):
     assert np.abs(body_rate[after, 2]).max() > 0.3  # the test sees the limit act
     # omega_hat = -sin(alpha) g_x + cos(alpha) g_z: at most 0.25 (|sin alpha| + |cos alpha|), tilt a few degrees
     assert np.abs(ep.estimate[after, 3]).max() < 0.26 < np.abs(ep.truth[after, 3]).max()
+
+
+@pytest.mark.parametrize("plant_name", ["mujoco", "full"])
+@pytest.mark.parametrize("t_s", [0.0, 0.05])
+def test_after_a_payload_the_plant_reports_its_new_mass(plant_name, t_s):
+    # The loop scales the body in place; the plant's parameters say so after the episode, also for a
+    # payload on the very first step.
+    text = scenario.load("paper").source_text.replace(
+        "[reference]", f"[payload]\nt_s = {t_s}\nmass_factor = 1.5\n\n[reference]"
+    )
+    sc = scenario.replace_duration(scenario.parse(text, "payload"), 0.1)
+    plant = plants.make_plant(plant_name, None, sc)
+    before = plant.params.M
+    run_episode(plant, catalog.make_controller("backstepping", plant.params, {}), sc)
+    assert plant.params.M == pytest.approx(1.5 * before, rel=1e-12)
