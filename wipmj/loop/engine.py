@@ -113,7 +113,7 @@ W_BADQPOS, W_BADQVEL, W_BADQACC = _BAD_WARNINGS
 # ---- the stages of one step, in data-flow order --------------------------------------------------
 
 
-@register_jitable
+@register_jitable(inline="always")
 def apply_events(k, c, s, mj):
     """Payload, push and kick on their steps (wipmj/loop/timeline.py): a payload scales the body's mass
     and inertia; a push or kick holds a force at the CoM, along the heading or to its left."""
@@ -146,7 +146,7 @@ def apply_events(k, c, s, mj):
             s["force"] = force
 
 
-@register_jitable
+@register_jitable(inline="always")
 def take_truth(c, s, mj, an):
     """The ground truth zeta, zeta_dot into s["truth"]; DIVERGED (not finite, or MuJoCo reset its
     state after a bad qpos/qvel/qacc warning), FELL (beyond the fall limit) or RUNNING."""
@@ -175,7 +175,7 @@ def take_truth(c, s, mj, an):
     return RUNNING
 
 
-@register_jitable
+@register_jitable(inline="always")
 def read_sensors(c, mj, an, y):
     """The exact sensor vector y (wipmj/robot/sensors.py layout): MuJoCo's sensordata, or the ideal rolling
     robot's readings in the analytic state."""
@@ -187,7 +187,7 @@ def read_sensors(c, mj, an, y):
         analytic.rolling_sensors(c["R"], c["D"], an[0], y)
 
 
-@register_jitable
+@register_jitable(inline="always")
 def add_noise(c, y, normals):
     """Sensor noise from six standard normal draws (sensors.corrupt), unless the sensors are ideal."""
     if c["ideal"] == 0:
@@ -197,7 +197,7 @@ def add_noise(c, y, normals):
         )  # fmt: skip
 
 
-@register_jitable
+@register_jitable(inline="always")
 def sensor_faults(k, c, s, sig):
     """The sensor faults on y, in place, in their windows: IMU bias step, encoder slip, the gyro's
     saturation, then dropout (readings 0, identity orientation) or freeze (the reading at the window's
@@ -219,7 +219,7 @@ def sensor_faults(k, c, s, sig):
             y[:] = held
 
 
-@register_jitable
+@register_jitable(inline="always")
 def estimate(c, s, y):
     """zeta_hat, zeta_dot_hat into s["estimate"] (wipmj/robot/estimator.py; offsets and the heading's turn
     from the first reading)."""
@@ -236,7 +236,7 @@ def estimate(c, s, y):
     e[0], e[1], e[2], e[3], e[4], e[5] = wrapped + s["est_turns"], s_hat, a_hat, om_hat, v_hat, ad_hat
 
 
-@register_jitable
+@register_jitable(inline="always")
 def reference(k, c, s):
     """theta_d, alpha_d and their derivatives at t = k dt (controllers.reference.RampHeading)."""
     th, al = s["th_ref"], s["al_ref"]
@@ -244,17 +244,32 @@ def reference(k, c, s):
     al[0], al[1], al[2], al[3] = c["alpha_d"], 0.0, 0.0, 0.0
 
 
-@register_jitable
+@register_jitable(inline="always")
 def control_period(k, c):
     """Physics steps per control update at step k (longer after a rate drop)."""
     return c["rate_every"] if timeline.since(k, c["rate_on"]) else c["control_every"]
 
 
 @register_jitable
-def control(k, c, s, ctl, law_fn):
-    """The law's output into s["tau1"], s["tau2"], s["lyap"] and its dx/dt into ctl's x_dot (a built-in
-    law, a LawController's law_fn, or the torques set from outside)."""
-    x, x_dot, gains, x0, floor, inertia, true_state, lqr_k, lqr_p, law_p, law_state, law_ref = ctl
+def call_law(k, c, s, ctl, law_fn):
+    """A LawController's law (law_fn, compiled): LawController.output's arguments, then the law, its
+    output into s["tau1"], s["tau2"], s["lyap"] and its dx/dt into ctl's x_dot."""
+    x, x_dot, gains, x0, floor, inertia, true_state, lqr_k, lqr_p, law_p, law_state, law_ref, inner_al = ctl
+    th_ref, al_ref = s["th_ref"], s["al_ref"]
+    for j in range(6):
+        law_state[j] = s["estimate"][j]
+    for j in range(4):
+        law_ref[j], law_ref[4 + j] = th_ref[j], al_ref[j]
+    law_ref[8] = c["v_d"]
+    x_dot[:] = 0.0
+    s["tau1"], s["tau2"], s["lyap"] = law_fn(law_p, x, x_dot, k * c["dt"], law_state, law_ref)
+
+
+@register_jitable(inline="always")
+def control(k, c, s, ctl):
+    """A built-in law's output into s["tau1"], s["tau2"], s["lyap"] and its dx/dt into ctl's x_dot (or
+    the torques set from outside)."""
+    x, x_dot, gains, x0, floor, inertia, true_state, lqr_k, lqr_p, law_p, law_state, law_ref, inner_al = ctl
     est = s["estimate"]
     th_hat, a_hat, om_hat, v_hat, ad_hat = est[0], est[2], est[3], est[4], est[5]
     th_ref, al_ref = s["th_ref"], s["al_ref"]
@@ -262,14 +277,6 @@ def control(k, c, s, ctl, law_fn):
     if kind == CTRL_EXTERNAL:  # wheel torques set from outside (wipmj/loop/external.py)
         tau1, tau2 = mixer.to_generalized(c["R"], c["D"], s["ext_l"], s["ext_r"])
         lyap = 0.0
-    elif kind == CTRL_LAW and law_fn is not None:  # LawController.output's arguments, then its law
-        for j in range(6):
-            law_state[j] = s["estimate"][j]
-        for j in range(4):
-            law_ref[j], law_ref[4 + j] = th_ref[j], al_ref[j]
-        law_ref[8] = c["v_d"]
-        x_dot[:] = 0.0
-        tau1, tau2, lyap = law_fn(law_p, x, x_dot, k * c["dt"], law_state, law_ref)
     elif kind == CTRL_LQR:
         tau1, tau2, lyap = laws.lqr_law(
             lqr_k, lqr_p, c["lqr_m11"], c["kp"], c["kd"], th_hat, om_hat, v_hat, a_hat, ad_hat, th_ref, al_ref,
@@ -277,7 +284,6 @@ def control(k, c, s, ctl, law_fn):
         )  # fmt: skip
     else:  # CTRL_BACKSTEPPING (controllers/backstepping.py), under the speed loop if asked
         n_in = c["n_adaptive"]
-        inner_al = np.zeros(4)
         if c["speed_loop"] == 1:
             fa, fad, fadd = laws.speed_filter(
                 c["k_v"], c["w_f"], c["alpha_max"], c["v_d"], v_hat, x[n_in], x[n_in + 1], x[n_in + 2]
@@ -320,11 +326,11 @@ def control(k, c, s, ctl, law_fn):
     s["tau1"], s["tau2"], s["lyap"] = tau1, tau2, lyap
 
 
-@register_jitable
+@register_jitable(inline="always")
 def mix_and_adapt(c, s, ctl, step_dt):
     """Wheel torques from tau1, tau2 (mixer, saturation at the motor limit), then the controller's state
     integrated over the control period (frozen under saturation if asked) and the built-ins' bounds."""
-    x, x_dot, gains, x0, floor, inertia, true_state, lqr_k, lqr_p, law_p, law_state, law_ref = ctl
+    x, x_dot, gains, x0, floor, inertia, true_state, lqr_k, lqr_p, law_p, law_state, law_ref, inner_al = ctl
     wl, wr = mixer.to_wheels(c["R"], c["D"], s["tau1"], s["tau2"])
     if c["ctrl"] == CTRL_EXTERNAL:  # exactly the torques given, not their round trip through tau1, tau2
         wl, wr = s["ext_l"], s["ext_r"]
@@ -344,7 +350,7 @@ def mix_and_adapt(c, s, ctl, step_dt):
     s["wl"], s["wr"], s["sat_l"], s["sat_r"] = wl, wr, sl, sr
 
 
-@register_jitable
+@register_jitable(inline="always")
 def delay(c, s, queue):
     """The actuator delay: the command of `delay` control updates ago, zero before there is one."""
     periods = c["delay"]
@@ -361,7 +367,7 @@ def delay(c, s, queue):
         s["wl"], s["wr"] = 0.0, 0.0
 
 
-@register_jitable
+@register_jitable(inline="always")
 def actuate(k, c, s):
     """The torques the wheels get: the held command, through a weak or dead motor from its step on."""
     if timeline.since(k, c["motor_on"]):
@@ -369,7 +375,7 @@ def actuate(k, c, s):
     return s["wl"], s["wr"]
 
 
-@register_jitable
+@register_jitable(inline="always")
 def record(k, c, s, ctl, row, extra, i, y, mj, an, applied_l, applied_r):
     """The step's row (episode.LAYOUT), and every record_every steps the extras (episode.EXTRAS) into
     row i of extra."""
@@ -415,7 +421,7 @@ def record(k, c, s, ctl, row, extra, i, y, mj, an, applied_l, applied_r):
         e[qd + 6], e[qd + 7] = ideal[9], ideal[10]
 
 
-@register_jitable
+@register_jitable(inline="always")
 def step_plant(k, c, s, mj, an, applied_l, applied_r):
     """One physics step with these wheel torques: MuJoCo (then its heading unwrapped and the distance s
     integrated, trapezoid on the axle's forward speed), or the analytic model's RK4."""
@@ -471,7 +477,10 @@ def run_block(k0, k1, r0, cfg, state, ctl, sig, mj, an, normals, buf, extra, law
                 if python:
                     s["phase"] = 1
                     return CONTROL, k
-                control(k, c, s, ctl, law_fn)
+                if c["ctrl"] == CTRL_LAW and law_fn is not None:  # the law as a value: its function pointer
+                    call_law(k, c, s, ctl, law_fn)
+                else:
+                    control(k, c, s, ctl)
             if phase <= 1:
                 if not math.isfinite(s["tau1"] + s["tau2"]):  # a diverging controller
                     return DIVERGED, k
@@ -633,8 +642,9 @@ class Loop:
         elif c["ctrl"] == CTRL_LQR:
             lqr_k, lqr_p = inner.K.copy(), inner.P.copy()
         self.x_dot = np.zeros(len(self.x))
+        # ... and scratch: the law's state and reference arrays, the inner loop's tilt reference
         self.ctl = (self.x, self.x_dot, gains, x0, floor, inertia, true_state, lqr_k, lqr_p, law_p, np.zeros(6),
-                    np.zeros(9))  # fmt: skip
+                    np.zeros(9), np.zeros(4))  # fmt: skip
         # Sensor noise: the same stream of normal draws as SensorModel.corrupt, drawn block by block.
         noise = sensor_model.noise
         c["ideal"], c["counts"] = int(sensor_model.ideal), noise.encoder_counts_per_rev
