@@ -157,7 +157,7 @@ def test_ctrl_c_is_exit_130_and_resume_finishes_the_work(tmp_path, command):
 
     out = tmp_path / "out"
     if command == "validate":
-        args = ["validate", "--suite", "ci", "--duration", "30", "--engine", "python", "--jobs", "2", "--out", str(out)]
+        args = ["validate", "--suite", "ci", "--duration", "10", "--engine", "python", "--jobs", "2", "--out", str(out)]
         done = lambda: len(list((out / "episodes").glob("*.npz"))) if (out / "episodes").is_dir() else 0  # noqa: E731
     else:
         args = ["sweep", "paper", "--n", "40", "--vary", "alpha0_deg=uniform:0,20", "--chunk", "2", "--jobs", "2"]

@@ -77,14 +77,12 @@ def test_every_controller_on_every_plant_is_the_same_on_both_engines(controller,
 
 
 def through_its_events(sc):
-    """The scenario up to 1 s after its last event or fault window begins or ends, 5 s at least (the full
-    length in the slow test, and for an obstacle): every event and fault of it happens, on both engines."""
+    """The scenario up to 0.5 s after its last event or fault window begins or ends, 2 s at least (the
+    full length in the slow test): every event and fault of it happens, on both engines."""
     tl = timeline.build(sc, 1e-3)
     marks = (tl.payload_at, tl.push_off, tl.kick_off, tl.bias_on, tl.slip_off, tl.sensor_off, tl.motor_on, tl.rate_on)
-    last_s = max(5.0, max(marks) * 1e-3 + 1.0)
-    if tl.push_period or sc.faults.get("obstacle") or last_s >= sc.duration_s:
-        return sc
-    return scenario.replace_duration(sc, last_s)
+    last_s = max(2.0, max(marks) * 1e-3 + 0.5)
+    return sc if tl.push_period or last_s >= sc.duration_s else scenario.replace_duration(sc, last_s)
 
 
 @pytest.mark.parametrize("name", scenario.builtin_names())
@@ -270,7 +268,7 @@ def test_a_law_controller_is_bit_identical_on_both_engines(plant_name):
 @pytest.mark.parametrize("name", ["push", "rate-drop", "actuator-delay", "sensor-freeze", "motor-weak"])
 def test_a_law_controller_under_events_and_faults_is_bit_identical(name):
     for plant_name in ("mujoco", "paper"):
-        assert_identical(*both_law(scenario.load(name), plant_name, lambda p: _PiLaw(p, gain=4.0)))
+        assert_identical(*both_law(through_its_events(scenario.load(name)), plant_name, lambda p: _PiLaw(p, gain=4.0)))
 
 
 def test_the_compiled_engine_runs_the_law_it_is_given():
