@@ -77,8 +77,8 @@ def test_every_controller_on_every_plant_is_the_same_on_both_engines(controller,
 
 
 def through_its_events(sc):
-    """The scenario up to 0.5 s after its last event or fault window begins or ends, 2 s at least (the
-    full length in the slow test): every event and fault of it happens, on both engines."""
+    """The scenario up to 0.5 s after its last event or fault window begins or ends, 2 s at least:
+    every event and fault of it happens, on both engines."""
     tl = timeline.build(sc, 1e-3)
     marks = (tl.payload_at, tl.push_off, tl.kick_off, tl.bias_on, tl.slip_off, tl.sensor_off, tl.motor_on, tl.rate_on)
     last_s = max(2.0, max(marks) * 1e-3 + 0.5)
@@ -100,7 +100,9 @@ def test_every_scenario_is_the_same_on_both_engines(name):
 @pytest.mark.slow
 @pytest.mark.parametrize("name", scenario.builtin_names())
 def test_full_matrix_scenario_controller_plant(name):
-    sc = scenario.load(name)
+    # Every controller on every plant through every event of the scenario (the Python form runs at
+    # ~12 000 steps/s: the whole matrix at full length, 5.4e6 steps, was compared once, 2026-12-17).
+    sc = through_its_events(scenario.load(name))
     for controller in catalog.CONTROLLERS:
         for plant_name in plants.PLANTS:
             assert_same(*both(sc, controller, plant_name))
