@@ -628,7 +628,7 @@ class Loop:
         c["k_state"] = len(self.x)
         self.law_fn = None
         law_p = np.zeros(0)
-        c.update(self._controller(controller, law_p))
+        c.update(self._controller(controller))
         if c["ctrl"] == CTRL_LAW:
             law_p = np.ascontiguousarray(controller.law_parameters(), dtype=np.float64)
             self.law_fn = compile_law(controller) if compiled else type(controller).law
@@ -683,7 +683,7 @@ class Loop:
             self.cfg, self.state, self._run = [records.as_dict(cfg)], [s], run_block
 
     @staticmethod
-    def _controller(controller, law_p) -> dict:
+    def _controller(controller) -> dict:
         """The controller's settings: which law runs, and its gains and sizes."""
         n_adaptive, freeze = int(controller.n_adaptive), int(bool(controller.freeze_on_saturation))
         c = {"n_adaptive": n_adaptive, "freeze": freeze}

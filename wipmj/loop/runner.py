@@ -30,7 +30,7 @@ interrupt_signal: int | None = None
 
 class _catch_sigint:
     """While an episode runs in the main thread, Ctrl-C sets a flag instead of raising mid-step: the
-    episode ends as "interrupted" after its last complete step, its logs closed. So does SIGTERM
+    episode ends as "interrupted" after its last complete block, its logs closed. So does SIGTERM
     where the process handles it (the CLI does, like Ctrl-C); where it has SIGTERM's default (a
     worker of a pool, a user's script) SIGTERM still ends the process."""
 
@@ -100,7 +100,7 @@ def run_episode(
         )  # fmt: skip
     finally:
         interrupted.restore()
-    _hand_back(plant, loop, scenario, tl, stop)
+    _hand_back(plant, loop, tl, stop)
     return _finish(plant, controller, scenario, collect, status, stop, flushed, loop.x, dt, error)
 
 
@@ -131,6 +131,9 @@ def _note_python_engine(name: str, why: str) -> None:
         sys.stderr.write(f"wipmj: controller {name!r} {why}; it runs on the Python engine\n")
 
 
+ERROR = -1  # a Python controller's exception ended the episode
+
+
 def _run(loop, n, block, buf, extra_buf, collect, progress, interrupted):
     """The episode's blocks of BLOCK_S; (status, stop step, steps handed to the collector, error)."""
     status, stop, error, k = "ok", n, "", 0
@@ -153,10 +156,7 @@ def _run(loop, n, block, buf, extra_buf, collect, progress, interrupted):
     return status, stop, k, error
 
 
-ERROR = -1  # a Python controller's exception ended the episode
-
-
-def _hand_back(plant, loop, scenario, tl, stop) -> None:
+def _hand_back(plant, loop, tl, stop) -> None:
     """The plant's own bookkeeping, as the loop leaves it (it moved the plant's state in place)."""
     from wipmj.robot import model
 

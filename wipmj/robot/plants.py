@@ -1,8 +1,9 @@
 """One Plant interface, two implementations: MuJoCo contact physics and the analytic model.
 
-Both take wheel torques, advance one physics step, and produce the same sensor
-vector (sensors.py) and the same ground truth (zeta, zeta_dot), so every
-controller and scenario runs on both unchanged (STYLE.md, Upkie).
+A plant holds what the loop (wipmj/loop/engine.py) steps in place: MuJoCo's MjModel/MjData, or the
+analytic model's state and coefficients; the loop reads the same sensor vector (sensors.py) and
+ground truth (zeta, zeta_dot) from either, so every controller and scenario runs on both unchanged
+(STYLE.md, Upkie).
 """
 
 from __future__ import annotations
