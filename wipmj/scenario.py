@@ -97,6 +97,11 @@ SCHEMA: dict[str, dict[str, tuple[str, object]]] = {
     # reads at most limit_rad_s in magnitude.
     "gyro_saturation": {"t_s": ("nonneg", 0.0), "limit_rad_s": ("pos", 4.36)},
     "obstacle": {"distance_m": ("pos", 1.0), "height_m": ("pos", 0.02), "length_m": ("pos", 0.3)},
+    # A known torque added to the controller's wheel commands from t_s on, for system identification
+    # (docs/identify.md): square waves, common_nm on both wheels (tilt and forward) with period_s,
+    # differential_nm opposite on the two (yaw) with period sqrt(2) period_s. The log's /control holds it.
+    "excitation": {"t_s": ("nonneg", 0.0), "common_nm": ("nonneg", 0.0), "differential_nm": ("nonneg", 0.0),
+                   "period_s": ("pos", 0.5)},  # fmt: skip
     # What validate checks (docs/validation.md); each key overrides what the scenario's content implies.
     "checks": {
         "converge": ("bool", None),
@@ -120,7 +125,7 @@ SCHEMA: dict[str, dict[str, tuple[str, object]]] = {
 }
 
 FAULT_SECTIONS = ("sensor_fault", "imu_bias_step", "encoder_slip", "gyro_saturation", "motor_fault", "actuator_delay",
-                  "rate_drop", "kick", "obstacle")  # fmt: skip
+                  "rate_drop", "kick", "obstacle", "excitation")  # fmt: skip
 
 # Magnitudes beyond these are no physical setting (1e9 s is 30 years) and would overflow or allocate
 # without bound downstream; a positive setting below MIN_POSITIVE is a typo for 0, or an overflow.

@@ -394,10 +394,19 @@ def delay(c, s, queue):
 
 @register_jitable(inline="always")
 def actuate(k, c, s):
-    """The torques the wheels get: the held command, through a weak or dead motor from its step on."""
+    """The torques the wheels get: the held command plus the excitation, through a weak or dead motor
+    from its step on."""
+    wl, wr = s["wl"], s["wr"]
+    if timeline.since(k, c["excite_on"]):
+        n = k - c["excite_on"]
+        common = c["excite_common"] * timeline.square(n, c["excite_period"])
+        differential = c["excite_differential"] * timeline.square(n, int(round(c["excite_period"] * math.sqrt(2.0))))
+        limit = c["tau_max"]  # no more than the motor limit the mixer keeps to
+        wl = min(max(wl + common - differential, -limit), limit)
+        wr = min(max(wr + common + differential, -limit), limit)
     if timeline.since(k, c["motor_on"]):
-        return faults.motor_output(c["motor_left"] == 1, c["motor_factor"], s["wl"], s["wr"])
-    return s["wl"], s["wr"]
+        return faults.motor_output(c["motor_left"] == 1, c["motor_factor"], wl, wr)
+    return wl, wr
 
 
 @register_jitable(inline="always")

@@ -52,6 +52,10 @@ class Timeline:
     rate_on: int = NONE  # the rate drop, from this step on ...
     rate_every: int = 1  # ... to this control period in steps
     delay: int = 0  # actuator delay in control periods
+    excite_on: int = NONE  # the excitation's square waves, from this step on (scenario [excitation]) ...
+    excite_period: int = 0  # ... the common wave's period in steps (the differential's: sqrt(2) times)
+    excite_common: float = 0.0  # [N m] on both wheels
+    excite_differential: float = 0.0  # [N m] + on the right wheel, - on the left
     imu_delay: int = 0  # the IMU's readings this many steps old ...
     enc_delay: int = 0  # ... and the encoders'
     imu_every: int = 1  # the IMU sampled every this many steps, held between ...
@@ -143,6 +147,9 @@ def build(scenario, dt: float) -> Timeline:
         t.update(
             rate_on=first_step_at(rate["t_s"], dt), rate_every=max(every, control_period(rate["control_rate_hz"], dt))
         )
+    if ex := f.get("excitation"):
+        t.update(excite_on=first_step_at(ex["t_s"], dt), excite_period=max(2, _steps(ex["period_s"], dt)),
+                 excite_common=ex["common_nm"], excite_differential=ex["differential_nm"])  # fmt: skip
     if delay := f.get("actuator_delay"):
         t.update(delay=delay["periods"])
     if timing := scenario.sensor_timing:
@@ -175,6 +182,12 @@ def pulse(k: int, on: int, off: int, period: int) -> int:
     if k == off:
         return -1
     return 0
+
+
+@register_jitable
+def square(k: int, period: int) -> float:
+    """+1 for the first half of each period of steps from k = 0, -1 for the second."""
+    return 1.0 if (2 * (k % period)) < period else -1.0
 
 
 @register_jitable
