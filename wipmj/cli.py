@@ -545,6 +545,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_validate(sub)
     _add_sweep(sub)
     _add_bench(sub)
+    _add_identify(sub)
     _add_replay(sub)
     _add_inspect(sub)
     _add_list(sub)
@@ -795,6 +796,75 @@ def _add_bench(sub) -> None:
     be.add_argument("--seconds", type=float, default=20.0, help="simulated seconds per single episode (paper: 20)")
     be.add_argument("--json", metavar="FILE", help="also write the JSON here")
     be.set_defaults(func=cmd_bench)
+
+
+def _add_identify(sub) -> None:
+    from wipmj.identify import fit, parameters
+
+    ide = sub.add_parser(
+        "identify",
+        help="fit a robot's physical parameters to its logs and write the fitted MJCF",
+        description="Fit the base MJCF's physical parameters to the recorded sensors and wheel torques of one or "
+        "more logs (multiple shooting through MuJoCo; docs/identify.md), with 95 %% intervals and a verdict on "
+        "what each log can identify. Writes DIR/robot.xml (a converged fit only), report.md, report.json and "
+        "figures/. Exit 0 fitted, 1 the fit did not converge, 2 bad input.",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog="parameters:\n"
+        + "\n".join(f"  {p.name:9s} [{p.unit}] {p.what}" for p in parameters.PHYSICAL.values())
+        + "\nexample: wipmj run excite --mcap excite.mcap && wipmj identify excite.mcap --out fitted\n"
+        "         wipmj validate --suite paper --model fitted/robot.xml",
+    )
+    ide.add_argument("logs", nargs="+", metavar="LOG.mcap", help="a wipmj log, or a foreign one with --mapping")
+    ide.add_argument(
+        "--fit", metavar="NAME,...", default=",".join(parameters.DEFAULT_FIT),
+        help=f"the parameters to fit (default {','.join(parameters.DEFAULT_FIT)}; list below)",
+    )  # fmt: skip
+    _model_option(ide)
+    ide.add_argument("--mapping", metavar="FILE.toml", help="which topic and field is each signal (foreign logs)")
+    ide.add_argument(
+        "--window", type=float, default=fit.WINDOW_S, metavar="S", help="window length [s] (default %(default)s)"
+    )
+    ide.add_argument("--out", default="identify-out", metavar="DIR", help="output directory (default identify-out)")
+    ide.add_argument("--force", action="store_true", help="overwrite a report already in --out")
+    ide.add_argument("--json", metavar="FILE", help="also write the report's JSON here")
+    ide.set_defaults(func=cmd_identify, duration=None)
+
+
+def cmd_identify(args) -> int:
+    from wipmj.identify import fit, mapping, parameters, recording, run
+
+    names = [n.strip() for n in args.fit.split(",") if n.strip()]
+    if not names:
+        raise UsageError(f"--fit {args.fit!r}: expected parameter names, e.g. {','.join(parameters.DEFAULT_FIT)}")
+    _check_positive(args.window, "--window", "a number of seconds > 0")
+    for log in args.logs:
+        if not Path(log).is_file():
+            raise UsageError(f"log file not found: {log}")
+    try:
+        parameters.check_names(names)
+        out, json_path = _report_dir(args, "--force to overwrite, or choose another --out")
+        say = (lambda _m: None) if args.quiet else (lambda m: print(f"wipmj identify: {m}", file=sys.stderr))
+        model_path = args.model or str(model_default())
+        report = run.identify(args.logs, names, model_path, out, args.mapping, args.window, progress=say)
+    except (parameters.ParameterError, recording.RecordingError, mapping.MappingError) as exc:
+        raise UsageError(str(exc)) from None
+    except fit.FitError as exc:
+        raise UsageError(str(exc)) from None
+    if json_path:
+        write_json(json_path, report)
+    print(run.markdown(report))
+    if not report["converged"]:
+        print(f"wipmj identify: the fit did not converge ({report['message']}); best point in {out / 'report.md'}, "
+              "no robot.xml written", file=sys.stderr)  # fmt: skip
+        return EXIT_CHECK_FAILED
+    print(f"fitted robot: {out / run.ROBOT_FILE}; report: {out / 'report.md'}; figures in {out / 'figures'}")
+    return EXIT_OK
+
+
+def model_default():
+    from wipmj.robot import model
+
+    return model.DEFAULT_MODEL
 
 
 def _add_replay(sub) -> None:

@@ -288,6 +288,13 @@ def _solve(residual: Residual, x0: np.ndarray, lo: np.ndarray, hi: np.ndarray, m
     )  # fmt: skip
 
 
+def _sensitivity(J, x: np.ndarray, p: int) -> np.ndarray:
+    """RMS change of the scaled residual per 1 % change of each of the first p parameters."""
+    cols = J[:, :p]
+    mean_square = np.asarray(cols.multiply(cols).mean(axis=0)).ravel() if sparse.issparse(cols) else (cols**2).mean(0)
+    return np.sqrt(mean_square) * 0.01 * np.abs(x[:p])
+
+
 def fit(
     spec: mujoco.MjSpec,
     params: sysid.ParameterDict,
@@ -306,6 +313,7 @@ def fit(
     x_before = np.r_[initial, np.zeros(n_start)]
     rms_before = residual.reweight(x_before)
     free = list(names)
+    dropped: dict[str, tuple] = {}  # a not-identifiable parameter's (half-width, pooled, sensitivity) when fitted
     x = x_before.copy()
     evaluations = 0
     while True:
@@ -330,15 +338,17 @@ def fit(
                 params[name].frozen = True
         say(f"not identifiable from this log: {', '.join(n for n, ok in zip(free, ident) if not ok)}")
         first = dict(zip(free, zip(half, pooled, x)))
+        dropped.update(
+            {
+                n: (h, q, sv)
+                for n, h, q, sv, ok in zip(free, half, pooled, _sensitivity(result.jac, x, len(free)), ident)
+                if not ok
+            }
+        )
         free = [n for n, ok in zip(free, ident) if ok]
         x = np.r_[[x[list(first).index(n)] for n in free], x[residual.n_phys :]]
         residual.n_phys = len(free)
-    J = result.jac
-    sens = (
-        np.sqrt(np.asarray(J[:, : len(free)].multiply(J[:, : len(free)]).mean(axis=0)).ravel())
-        * 0.01
-        * np.abs(x[: len(free)])
-    )
+    sens = _sensitivity(result.jac, x, len(free))
     value, half_all, pooled_all, sens_all = (
         initial.copy(),
         np.full(len(names), np.inf),
@@ -348,8 +358,12 @@ def fit(
     ident_all = np.zeros(len(names), bool)
     for j, name in enumerate(free):
         i = names.index(name)
-        value[i], half_all[i], pooled_all[i], sens_all[i] = x[j], half[j], pooled[j], sens[j]
         ident_all[i] = np.isfinite(half[j]) and half[j] <= IDENTIFIABLE_REL * abs(x[j])
+        half_all[i], pooled_all[i], sens_all[i] = half[j], pooled[j], sens[j]
+        value[i] = x[j] if ident_all[i] else initial[i]
+    for name, (h, q, sv) in dropped.items():  # shown as fitted, reported at its initial value
+        i = names.index(name)
+        half_all[i], pooled_all[i], sens_all[i] = h, q, sv
     for name in names:  # every parameter written into the spec at its reported value
         params[name].frozen = False
         params[name].value[:] = value[names.index(name)]
