@@ -100,8 +100,12 @@ SCHEMA: dict[str, dict[str, tuple[str, object]]] = {
     # A known torque added to the controller's wheel commands from t_s on, for system identification
     # (docs/identify.md): square waves, common_nm on both wheels (tilt and forward) with period_s,
     # differential_nm opposite on the two (yaw) with period sqrt(2) period_s. The log's /control holds it.
-    "excitation": {"t_s": ("nonneg", 0.0), "common_nm": ("nonneg", 0.0), "differential_nm": ("nonneg", 0.0),
-                   "period_s": ("pos", 0.5)},  # fmt: skip
+    "excitation": {
+        "t_s": ("nonneg", 0.0),
+        "common_nm": ("nonneg", 0.0),
+        "differential_nm": ("nonneg", 0.0),
+        "period_s": ("pos", 0.5),
+    },  # fmt: skip
     # What validate checks (docs/validation.md); each key overrides what the scenario's content implies.
     "checks": {
         "converge": ("bool", None),

@@ -74,7 +74,7 @@ class Windows:
 def steps_per_sample(rec: Recording, model: mujoco.MjModel) -> int:
     ratio = rec.period_s / model.opt.timestep
     sub = round(ratio)
-    if sub < 1 or abs(ratio - sub) > 1e-6 * max(1.0, ratio):
+    if sub < 1 or abs(ratio - sub) > 1e-3 * ratio:
         raise FitError(
             f"{rec.source}: sample period {rec.period_s:g} s is not a whole number of the model's "
             f"{model.opt.timestep:g} s steps; expected a log at the physics rate or a whole fraction of it"

@@ -98,16 +98,18 @@ def _get(msg: dict, path: str):
     return value
 
 
-def _seconds(value) -> float:
+def _nanoseconds(value) -> int:
+    """A stamp in integer ns: {sec, nanosec} (or nsec) exactly, a number of seconds rounded (a float
+    holds a 2026 wall-clock time to 0.2 us only)."""
     if isinstance(value, dict):
-        return float(value.get("sec", 0)) + 1e-9 * float(value.get("nanosec", value.get("nsec", 0)))
-    return float(value)
+        return int(value.get("sec", 0)) * 1_000_000_000 + int(value.get("nanosec", value.get("nsec", 0)))
+    return round(float(value) * 1e9)
 
 
 def read(log_path: str | Path, mapping: dict) -> Recording:
     """The Recording of a foreign log under a mapping (load's result)."""
     topics = {m["topic"] for m in mapping.values()}
-    log = mcaplog.read_log(log_path, topics)
+    log = mcaplog.read_log(log_path, topics, foreign=True)
     series = {}
     for name, m in mapping.items():
         msgs = log.messages.get(m["topic"])
@@ -115,7 +117,7 @@ def read(log_path: str | Path, mapping: dict) -> Recording:
             have = ", ".join(sorted(log.counts)) or "none"
             raise MappingError(f"[{name}]: topic {m['topic']!r} has no messages in {log_path}; its topics: {have}")
         try:
-            t = np.array([_seconds(_get(msg, m["time"])) for msg in msgs])
+            t = np.array([_nanoseconds(_get(msg, m["time"])) for msg in msgs], dtype=np.int64)
             v = np.array([[float(_get(msg, f)) for f in m["fields"]] for msg in msgs])
         except KeyError as exc:
             keys = ", ".join(sorted(msgs[0])) if isinstance(msgs[0], dict) else "?"
@@ -126,16 +128,25 @@ def read(log_path: str | Path, mapping: dict) -> Recording:
             raise MappingError(f"[{name}]: a field of {m['topic']!r} is not a number") from None
         order = np.argsort(t, kind="stable")
         series[name] = (t[order], v[order] * m["scale"])
-    t, torque = series.pop("torque")
-    t0, t1 = max(s[0][0] for s in series.values()), min(s[0][-1] for s in series.values())
-    keep = (t >= t0) & (t <= t1)
-    t, torque = t[keep], torque[keep]
+    start = min(int(ts[0]) for ts, _ in series.values())
+    series = {k: ((ts - start) * 1e-9, v) for k, (ts, v) in series.items()}
+    t_cmd, cmd = series.pop("torque")
+    if len(t_cmd) < 10:
+        raise RecordingError(f"{log_path}: {len(t_cmd)} torque samples; a fit needs at least 10")
+    # one evenly spaced grid at the commands' median period over the span every signal covers: the
+    # commands held (the latest at or before each grid time), the sensors interpolated
+    period = float(np.median(np.diff(t_cmd)))
+    t0, t1 = max(ts[0] for ts, _ in series.values()), min(ts[-1] for ts, _ in series.values())
+    t0, t1 = max(t0, t_cmd[0]), min(t1, t_cmd[-1])
+    t = t0 + period * np.arange(int(np.floor((t1 - t0) / period + 1e-6)) + 1) if period > 0 and t1 > t0 else np.zeros(0)
+    latest = np.clip(np.searchsorted(t_cmd, t + 1e-6 * period, side="right") - 1, 0, len(t_cmd) - 1)
+    torque = cmd[latest]
     y = np.full((len(t), 14), np.nan)
     for name, (ts, v) in series.items():
         for j in range(v.shape[1]):
             y[:, GROUPS[name][0].start + j] = np.interp(t, ts, v[:, j])
     rec = Recording(str(log_path), t - t[0] if len(t) else t, y, torque, tuple(g for g in GROUPS if g in series))
     if len(t) < 10:
-        raise RecordingError(f"{log_path}: {len(t)} torque samples overlap the sensors' time span; a fit needs 10")
+        raise RecordingError(f"{log_path}: {len(t)} samples where the sensors and torques overlap; a fit needs 10")
     rec.check()
     return rec

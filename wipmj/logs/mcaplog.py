@@ -624,12 +624,13 @@ _RECORD_HEAD = struct.Struct("<BQ")  # opcode, length (https://mcap.dev/spec#rec
 _MESSAGE_HEAD = struct.Struct("<HIQQ")  # channel id, sequence, log time, publish time
 
 
-def read_log(path: str | Path, topics: set[str] | None = None, on_message=None) -> LogData:
+def read_log(path: str | Path, topics: set[str] | None = None, on_message=None, foreign: bool = False) -> LogData:
     """Read every record up to the end or the first damaged byte (a CRC that does not match, a record
     or chunk past the bounds above); LogError if it is no wipmj log or its schemas are not a log's.
     The messages of `topics` (all if None) are decoded to dicts and kept in LogData.messages or, with
     on_message, handed to on_message(topic, message, log) as they are read, so memory does not grow
-    with the log (log: the LogData read so far; a wipmj log's metadata and attachments come first)."""
+    with the log (log: the LogData read so far; a wipmj log's metadata and attachments come first).
+    foreign: any MCAP (wipmj identify --mapping), its metadata empty when it has no wipmj record."""
     path = Path(path)
     if not path.is_file():
         raise LogError(f"log file not found: {path}")
@@ -694,6 +695,8 @@ def read_log(path: str | Path, topics: set[str] | None = None, on_message=None) 
             raise failed.error from None
         except Exception:  # noqa: BLE001 - damaged bytes make the parser raise anything (struct, zstd, CRC, ...)
             log.complete = False
+    if log.meta is None and foreign:
+        log.meta = {}
     if log.meta is None:
         raise LogError(f"{path} is an MCAP file but not a wipmj log (no 'wipmj' metadata record)")
     if first_truth is not None:
