@@ -824,6 +824,10 @@ def _add_identify(sub) -> None:
     ide.add_argument(
         "--window", type=float, default=fit.WINDOW_S, metavar="S", help="window length [s] (default %(default)s)"
     )
+    ide.add_argument(
+        "--sensors", metavar="GROUP,...", default=",".join(fit.COMPARED),
+        help=f"the sensor groups compared (default {','.join(fit.COMPARED)}; accel too is possible, docs/identify.md)",
+    )  # fmt: skip
     ide.add_argument("--out", default="identify-out", metavar="DIR", help="output directory (default identify-out)")
     ide.add_argument("--force", action="store_true", help="overwrite a report already in --out")
     ide.add_argument("--json", metavar="FILE", help="also write the report's JSON here")
@@ -842,10 +846,16 @@ def cmd_identify(args) -> int:
             raise UsageError(f"log file not found: {log}")
     try:
         parameters.check_names(names)
+        mine = Path(args.out) / run.ROBOT_FILE
+        if mine.exists() and not (Path(args.out) / "report.json").exists():
+            raise UsageError(
+                f"--out {args.out!r} holds a {run.ROBOT_FILE} that no identify report goes with; choose another --out"
+            )
         out, json_path = _report_dir(args, "--force to overwrite, or choose another --out")
         say = (lambda _m: None) if args.quiet else (lambda m: print(f"wipmj identify: {m}", file=sys.stderr))
         model_path = args.model or str(model_default())
-        report = run.identify(args.logs, names, model_path, out, args.mapping, args.window, progress=say)
+        compared = tuple(g.strip() for g in args.sensors.split(",") if g.strip())
+        report = run.identify(args.logs, names, model_path, out, args.mapping, args.window, say, compared)
     except (parameters.ParameterError, recording.RecordingError, mapping.MappingError) as exc:
         raise UsageError(str(exc)) from None
     except fit.FitError as exc:

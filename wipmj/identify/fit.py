@@ -41,7 +41,7 @@ from scipy import optimize, signal, sparse, stats
 
 from wipmj.identify.recording import GROUPS, Recording
 from wipmj.robot import sensors as sensor_layout
-from wipmj.robot.model import extract_params
+from wipmj.robot.model import ACTUATORS, extract_params
 from wipmj.robot.rolling import Indices, rolling_jacobian, yaw_pitch
 
 FULLPHYSICS = mujoco.mjtState.mjSTATE_FULLPHYSICS
@@ -109,24 +109,41 @@ def start_state(model: mujoco.MjModel, data: mujoco.MjData, y: np.ndarray, t: fl
     quat = y[sensor_layout.QUAT] / np.linalg.norm(y[sensor_layout.QUAT])
     theta, alpha = yaw_pitch(quat)
     gyro, enc, enc_vel = y[sensor_layout.GYRO], y[sensor_layout.ENC_POS], y[sensor_layout.ENC_VEL]
-    v = p.R * (0.5 * (enc_vel[0] + enc_vel[1]) + gyro[1])  # the estimator's rolling speed (estimator.py)
+    # the estimator's zeta_dot (estimator.py), and the velocities rolling without slip gives it: the
+    # gyro and encoders measured separately disagree by their noise, which would start a window slipping
+    sa, ca = math.sin(alpha), math.cos(alpha)
+    zeta_dot = (-sa * gyro[0] + ca * gyro[2], p.R * (0.5 * (enc_vel[0] + enc_vel[1]) + gyro[1]), gyro[1])
     mujoco.mj_resetData(model, data)
-    q, r = idx.root_qpos, idx.root_dof
+    q = idx.root_qpos
     data.qpos[q : q + 3] = (0.0, 0.0, height)
     data.qpos[q + 3 : q + 7] = quat
-    data.qvel[r : r + 3] = (v * math.cos(theta), v * math.sin(theta), 0.0)
-    data.qvel[r + 3 : r + 6] = gyro  # a free joint's angular velocity is in the body frame, as the gyro's
     for i in range(2):
         data.qpos[idx.wheel_qpos[i]] = enc[i]
-        data.qvel[idx.wheel_dof[i]] = enc_vel[i]
+    data.qvel[:] = rolling_jacobian(p, idx, model.nv, theta, alpha) @ np.array(zeta_dot)
     data.time = t
     out = np.empty(mujoco.mj_stateSize(model, FULLPHYSICS))
     mujoco.mj_getState(model, data, out, FULLPHYSICS)
     return out
 
 
-def cut_windows(recordings: list[Recording], model: mujoco.MjModel, window_s: float = WINDOW_S) -> Windows:
-    groups = tuple(g for g in GROUPS if all(g in r.groups for r in recordings))
+# The sensor groups compared by default. The accelerometer is left out: it sees the soft contact's
+# vertical oscillation (the wheels sink ~0.07 mm), whose state no sensor gives a window's start, and
+# with it the CoM height came out 2.4 % low on a noisy log (0.3 % without; docs/identify.md).
+COMPARED = ("gyro", "quat", "enc_pos", "enc_vel")
+
+
+def cut_windows(
+    recordings: list[Recording], model: mujoco.MjModel, window_s: float = WINDOW_S, compared=COMPARED
+) -> Windows:
+    unknown = [g for g in compared if g not in GROUPS]
+    if unknown:
+        raise FitError(f"unknown sensor group {unknown[0]!r}; expected some of {', '.join(GROUPS)}")
+    missing = [g for g in compared if not all(g in r.groups for r in recordings)]
+    if missing:
+        raise FitError(
+            f"{missing[0]} is not recorded in every log; compare only what is ({', '.join(recordings[0].groups)})"
+        )
+    groups = tuple(g for g in GROUPS if g in compared)
     subs = {steps_per_sample(r, model) for r in recordings}
     if len(subs) > 1:
         raise FitError(f"the logs are sampled at different rates ({sorted(subs)} physics steps per sample)")
@@ -137,13 +154,15 @@ def cut_windows(recordings: list[Recording], model: mujoco.MjModel, window_s: fl
         raise FitError(f"a {window_s:g} s window holds {w} samples at {1 / period:g} Hz; expected at least 3")
     data = mujoco.MjData(model)
     height = rest_height(model)
+    # the log's torques are the wheels'; an actuator's control is its torque before the gear (engine.py)
+    gear = np.array([model.actuator(a).gear[0] for a in ACTUATORS])
     starts, controls, measured, times, source = [], [], [], [], []
     for i, rec in enumerate(recordings):
         smooth = _smoothed(rec.sensors, rec.period_s)
         for k0 in range(0, len(rec.t) - w + 1, w):
             starts.append(start_state(model, data, smooth[k0], rec.t[k0], height))
             # sample j's torque is held for its `sub` steps; the window's last sample needs only its first
-            controls.append(np.repeat(rec.torque[k0 : k0 + w], sub, axis=0)[: (w - 1) * sub + 1])
+            controls.append(np.repeat(rec.torque[k0 : k0 + w] / gear, sub, axis=0)[: (w - 1) * sub + 1])
             measured.append(rec.sensors[k0 : k0 + w])
             times.append(rec.t[k0 : k0 + w])
             source.append(i)
@@ -261,8 +280,12 @@ def intervals(J, r: np.ndarray, n_phys: int, rows_per: int, alpha: float = 0.05)
     n, P = J.shape
     K = n // rows_per
     A = (J.T @ J).toarray() if sparse.issparse(J) else J.T @ J
+    # a parameter the residual does not move (a zero column: the ground friction of a run that never
+    # slips) has no interval; the others are inverted without it
+    seen = np.diag(A) > 1e-18 * max(float(np.diag(A).max()), 1e-300)
+    Ainv = np.zeros_like(A)
     try:
-        Ainv = np.linalg.inv(A)
+        Ainv[np.ix_(seen, seen)] = np.linalg.inv(A[np.ix_(seen, seen)])
     except np.linalg.LinAlgError:
         return np.full(n_phys, np.inf), np.full(n_phys, np.inf)
     Jr = J.multiply(r[:, None]).tocsr() if sparse.issparse(J) else J * r[:, None]
@@ -272,19 +295,20 @@ def intervals(J, r: np.ndarray, n_phys: int, rows_per: int, alpha: float = 0.05)
     sandwich = (Ainv @ (score.T @ score) @ Ainv)[:n_phys, :n_phys] * K / dof
     pooled = (Ainv * (r @ r) / max(n - P, 1))[:n_phys, :n_phys]
     out = []
+    blind = ~seen[:n_phys]
     for cov, t in ((sandwich, stats.t.ppf(1 - alpha / 2, dof)), (pooled, stats.t.ppf(1 - alpha / 2, max(n - P, 1)))):
         var = np.diag(cov)
-        out.append(np.where(np.isfinite(var) & (var >= 0), np.sqrt(np.abs(var)) * t, np.inf))
+        out.append(np.where(np.isfinite(var) & (var >= 0) & ~blind, np.sqrt(np.abs(var)) * t, np.inf))
     return out[0], out[1]
 
 
-def _solve(residual: Residual, x0: np.ndarray, lo: np.ndarray, hi: np.ndarray, max_evals: int):
+def _solve(residual: Residual, x0: np.ndarray, lo: np.ndarray, hi: np.ndarray, max_evals: int, tol: float = 1e-10):
     S, _ = residual.sparsity()
     n = len(x0) - residual.n_phys
     scale = np.r_[np.maximum(np.abs(x0[: residual.n_phys]), 1e-3 * (hi - lo)[: residual.n_phys]), np.full(n, 1e-2)]
     return optimize.least_squares(
         residual, x0, jac_sparsity=S, bounds=(lo, hi), x_scale=scale, method="trf", tr_solver="lsmr",
-        diff_step=1e-6, max_nfev=max_evals, xtol=1e-10, ftol=1e-10, gtol=1e-10,
+        diff_step=1e-6, max_nfev=max_evals, xtol=tol, ftol=tol, gtol=tol,
     )  # fmt: skip
 
 
@@ -322,7 +346,8 @@ def fit(
         # noise scales: each group's RMS error at the start, then again at the first fit (feasible weighted LS)
         for attempt in (1, 2):
             say(f"fitting {', '.join(free)} and {windows.count} windows' start states (pass {attempt} of 2)")
-            result = _solve(residual, np.clip(x, lo, hi), lo, hi, max_evals)
+            # the first pass only sets the noise scales: a loose tolerance is enough
+            result = _solve(residual, np.clip(x, lo, hi), lo, hi, max_evals, 1e-4 if attempt == 1 else 1e-10)
             x, evaluations = result.x, evaluations + result.nfev
             if attempt == 1:
                 residual.reweight(x)

@@ -30,6 +30,7 @@ def identify(
     mapping_path: str | None = None,
     window_s: float = fit.WINDOW_S,
     progress=None,
+    compared=fit.COMPARED,
 ) -> dict:
     """Fit, then write robot.xml (only from a converged fit), report.json, report.md and figures/."""
     say = progress or (lambda _msg: None)
@@ -40,7 +41,7 @@ def identify(
     spec = parameters.explicit_spec(mujoco.MjSpec.from_file(str(model_path)))
     base = spec.compile()
     params = parameters.parameters(names, base)
-    windows = fit.cut_windows(recs, base, window_s)
+    windows = fit.cut_windows(recs, base, window_s, compared)
     say(f"{windows.count} windows of {window_s:g} s from {len(recs)} log(s) at {1 / recs[0].period_s:g} Hz")
     est, residual = fit.fit(spec, params, windows, progress=say)
     wall = time.perf_counter() - started
