@@ -140,9 +140,10 @@ def table(results: list[dict], seeds: int) -> str:
         for name in [row["name"] for row in repeated[0]["rows"]]:
             hits = [next(row for row in r["rows"] if row["name"] == name) for r in repeated]
             errors = [h["error_pct"] for h in hits]
+            inside, pooled = sum(h["inside"] for h in hits), sum(h["inside_pooled"] for h in hits)
             lines.append(f"- {repeated[0]['variant']}, {name}: the truth inside the window-clustered 95 % interval in "
-                         f"{sum(h['inside'] for h in hits)} of {len(hits)} seeds, inside the pooled one in "
-                         f"{sum(h['inside_pooled'] for h in hits)}; errors {min(errors):+.1f} to {max(errors):+.1f} %")  # fmt: skip
+                         f"{inside} of {len(hits)} seeds, inside the pooled one in {pooled}; "
+                         f"errors {min(errors):+.1f} to {max(errors):+.1f} %")  # fmt: skip
     return "\n".join(lines)
 
 

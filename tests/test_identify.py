@@ -72,11 +72,11 @@ def test_a_log_sample_is_the_sensors_at_its_state_and_the_torque_held_until_the_
     assert worst < 1e-9
 
 
-def test_identify_recovers_a_heavier_body_with_a_higher_com_and_says_what_it_cannot_see(variant_log, capsys):
+def test_identify_recovers_a_heavier_body_with_a_higher_com_within_3_percent_and_its_interval(variant_log):
     """Iyy is fitted too: the variant's box is heavier, so its inertia is 1.3 x the base's."""
     tmp, model, log = variant_log
     out = tmp / "fit"
-    assert main(["identify", str(log), "--fit", "M,L,Iyy,mu", "--out", str(out), "-q"]) == 0
+    assert main(["identify", str(log), "--fit", "M,L,Iyy", "--out", str(out), "-q"]) == 0
     report = json.loads((out / "report.json").read_text())
     truth = extract_params(mujoco.MjModel.from_xml_path(str(model))).as_dict()
     rows = {r["name"]: r for r in report["parameters"]}
@@ -85,17 +85,29 @@ def test_identify_recovers_a_heavier_body_with_a_higher_com_and_says_what_it_can
         assert r["identifiable"]
         assert abs(r["fitted"] - truth[name]) <= 0.03 * truth[name], r
         assert abs(r["fitted"] - truth[name]) <= r["ci95_half_width"], r
-    # no wheel slips in this run: the ground friction is not seen, and stays at the base model's
-    assert not rows["mu"]["identifiable"] and rows["mu"]["fitted"] == rows["mu"]["initial"] == 1.0
     fitted = extract_params(mujoco.MjModel.from_xml_path(str(out / "robot.xml")))
-    assert fitted.M == pytest.approx(rows["M"]["fitted"]) and fitted.L == pytest.approx(rows["L"]["fitted"])
-    assert fitted.mu == 1.0
+    # MuJoCo's XML writer keeps 6 significant digits, far inside the intervals
+    assert fitted.M == pytest.approx(rows["M"]["fitted"], rel=1e-5)
+    assert fitted.L == pytest.approx(rows["L"]["fitted"], rel=1e-5)
     for g in ("gyro", "enc_vel"):
         assert report["rms_after"][g] < 0.5 * report["rms_before"][g]
     assert (out / "figures" / "sensors.png").stat().st_size > 10_000
     assert "| M (body mass" in (out / "report.md").read_text()
     # the fitted robot is one the testbench runs
     assert main(["run", "paper", "--model", str(out / "robot.xml"), "--duration", "3", "-q"]) in (0, 1)
+
+
+@pytest.mark.slow
+def test_what_the_log_does_not_excite_is_said_and_left_at_its_base_value(variant_log):
+    """No wheel slips in this run: the ground friction is not seen, and stays at the base model's."""
+    tmp, _, log = variant_log
+    out = tmp / "blind"
+    assert main(["identify", str(log), "--fit", "M,L,Iyy,mu", "--out", str(out), "-q"]) == 0
+    rows = {r["name"]: r for r in json.loads((out / "report.json").read_text())["parameters"]}
+    assert rows["M"]["identifiable"] and rows["L"]["identifiable"]
+    assert not rows["mu"]["identifiable"] and rows["mu"]["fitted"] == rows["mu"]["initial"] == 1.0
+    assert extract_params(mujoco.MjModel.from_xml_path(str(out / "robot.xml"))).mu == 1.0
+    assert "**no**: left at its initial value" in (out / "report.md").read_text()
 
 
 def _foreign_writer():
@@ -127,14 +139,17 @@ def test_a_foreign_log_through_its_mapping_fits_what_the_same_run_logged_by_wipm
 @pytest.mark.slow
 def test_commands_larger_than_the_torques_delivered_fit_a_weaker_motor(variant_log):
     """A robot's log holds what it commanded; here 1.25 x what the wheels got (the mapping's signs):
-    the torque per unit command comes out 0.8, which the variant's MJCF never says (its gear is 1)."""
+    the torque per unit command comes out 0.8, which the variant's MJCF never says (its gear is 1).
+    Izz is fitted too: the yaw the differential torque excites would otherwise take the gear."""
     tmp, _, log = variant_log
     foreign, mapping = tmp / "weak.mcap", tmp / "weak.toml"
     _foreign_writer()(log, foreign, mapping)
     mapping.write_text(mapping.read_text().replace('unit = "mN m"', 'unit = "mN m"\nsign = [1.25, 1.25]'))
     out = tmp / "weak"
     assert (
-        main(["identify", str(foreign), "--mapping", str(mapping), "--fit", "M,L,Iyy,gear", "--out", str(out), "-q"])
+        main(
+            ["identify", str(foreign), "--mapping", str(mapping), "--fit", "M,L,Iyy,Izz,gear", "--out", str(out), "-q"]
+        )
         == 0
     )
     gear = next(r for r in json.loads((out / "report.json").read_text())["parameters"] if r["name"] == "gear")
@@ -146,7 +161,7 @@ def test_a_100_hz_log_of_a_100_hz_controller_identifies_the_variant(tmp_path):
     model = _variant(tmp_path)
     scenario = NOISY + "control_rate_hz = 100.0\n"  # into [run], the last table
     log = _log(tmp_path, model, scenario, "slow-log", 6.0, "--log-rate", "100")
-    assert main(["identify", str(log), "--fit", "M,L", "--out", str(tmp_path / "fit"), "-q"]) == 0
+    assert main(["identify", str(log), "--fit", "M,L,Iyy", "--out", str(tmp_path / "fit"), "-q"]) == 0
     rows = {r["name"]: r for r in json.loads((tmp_path / "fit" / "report.json").read_text())["parameters"]}
     truth = extract_params(mujoco.MjModel.from_xml_path(str(model))).as_dict()
     for name in ("M", "L"):

@@ -63,6 +63,7 @@ class Windows:
     measured: np.ndarray  # (K, W, 14) the recorded sensors of the window's samples
     times: np.ndarray  # (K, W) their times [s]
     source: np.ndarray  # (K,) the recording each window comes from (index)
+    rolling: np.ndarray  # (K, nv, 3) qvel = rolling[w] @ [omega, v, alpha_dot] at the window's start
     sub: int  # physics steps per recorded sample
     groups: tuple[str, ...]  # the sensor groups compared
 
@@ -156,11 +157,14 @@ def cut_windows(
     height = rest_height(model)
     # the log's torques are the wheels'; an actuator's control is its torque before the gear (engine.py)
     gear = np.array([model.actuator(a).gear[0] for a in ACTUATORS])
-    starts, controls, measured, times, source = [], [], [], [], []
+    p, idx = extract_params(model), Indices(model)
+    starts, controls, measured, times, source, rolling = [], [], [], [], [], []
     for i, rec in enumerate(recordings):
         smooth = _smoothed(rec.sensors, rec.period_s)
         for k0 in range(0, len(rec.t) - w + 1, w):
             starts.append(start_state(model, data, smooth[k0], rec.t[k0], height))
+            quat = starts[-1][1 + idx.root_qpos + 3 : 1 + idx.root_qpos + 7]
+            rolling.append(rolling_jacobian(p, idx, model.nv, *yaw_pitch(quat)))
             # sample j's torque is held for its `sub` steps; the window's last sample needs only its first
             controls.append(np.repeat(rec.torque[k0 : k0 + w] / gear, sub, axis=0)[: (w - 1) * sub + 1])
             measured.append(rec.sensors[k0 : k0 + w])
@@ -169,8 +173,9 @@ def cut_windows(
     if len(starts) < 2:
         raise FitError(f"the logs hold {len(starts)} window(s) of {window_s:g} s; a fit needs at least 2")
     return Windows(
-        np.array(starts), np.array(controls), np.array(measured), np.array(times), np.array(source), sub, groups
-    )
+        np.array(starts), np.array(controls), np.array(measured), np.array(times), np.array(source),
+        np.array(rolling), sub, groups,
+    )  # fmt: skip
 
 
 START = ("alpha", "alpha_dot", "v", "omega")  # each window's fitted start-state corrections [rad, rad/s, m/s, rad/s]
@@ -192,14 +197,10 @@ class Residual:
         for g in windows.groups:
             self.mask[GROUPS[g][0]] = True
         self.scale = np.ones(sensor_layout.SIZE)  # per column: 1 / the group's noise scale
-        # how a start correction moves the state: qvel += G_w [omega, v, alpha_dot] (rolling without slip),
-        # and a tilt correction turns the quaternion about the body's y axis
-        p, idx = extract_params(model), Indices(model)
-        self.quat = 1 + idx.root_qpos + 3
+        # how a start correction moves the state: qvel += rolling[w] [omega, v, alpha_dot] (rolling
+        # without slip), and a tilt correction turns the quaternion about the body's y axis
+        self.quat = 1 + Indices(model).root_qpos + 3
         self.qvel = 1 + model.nq
-        self.G = np.array(
-            [rolling_jacobian(p, idx, model.nv, *yaw_pitch(st[self.quat : self.quat + 4])) for st in windows.starts]
-        )
         self.n_phys = len(params.as_vector())
 
     def starts(self, corrections: np.ndarray) -> np.ndarray:
@@ -211,7 +212,7 @@ class Residual:
         for w in range(len(out)):
             q = out[w, self.quat : self.quat + 4].copy()
             mujoco.mju_mulQuat(out[w, self.quat : self.quat + 4], q, qy[w])
-        out[:, self.qvel :] += np.einsum("wij,wj->wi", self.G, d[:, [3, 2, 1]])
+        out[:, self.qvel :] += np.einsum("wij,wj->wi", self.win.rolling, d[:, [3, 2, 1]])
         return out
 
     def model(self, x_phys: np.ndarray) -> mujoco.MjModel:

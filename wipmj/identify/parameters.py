@@ -70,6 +70,16 @@ def explicit_spec(spec: mujoco.MjSpec) -> mujoco.MjSpec:
     return out
 
 
+def unlimited(spec: mujoco.MjSpec) -> mujoco.MjSpec:
+    """A copy of spec whose wheel actuators do not clip their control: the log's torques were applied
+    (a wipmj log's are within the limit already), and a fitted gear below the base's would otherwise
+    clip commands the robot never clipped."""
+    out = spec.copy()
+    for a in ACTUATORS:
+        out.actuator(a).ctrllimited = mujoco.mjtLimited.mjLIMITED_FALSE
+    return out
+
+
 def _contact_geom_names(model: mujoco.MjModel) -> list[str]:
     names = [model.geom(g).name for g in ground_and_wheel_geoms(model)]
     if not all(names):
@@ -127,6 +137,18 @@ def _reflected_refusal(name: str, model: mujoco.MjModel) -> None:
             raise ParameterError(f"{name}: this robot's actuators carry their own (a motor's rotor); not fitted here")
 
 
+def _inertia_bounds(values: dict, names: list[str]) -> dict[str, tuple[float, float]]:
+    """Bounds on Iyy and Izz within which every combination keeps A + B >= C (Ixx at its value):
+    one of them fitted, the range the other two allow; both, a box that shares the slack
+    Iyy + Izz - Ixx between their lower bounds in proportion to their values."""
+    x, y, z = values["Ixx"], values["Iyy"], values["Izz"]
+    if "Iyy" in names and "Izz" in names:
+        slack = max(y + z - x, 0.0)
+        lo_y, lo_z = y - slack * y / (y + z), z - slack * z / (y + z)
+        return {"Iyy": (lo_y, x + lo_z), "Izz": (lo_z, x + lo_y)}
+    return {"Iyy": (abs(x - z), x + z), "Izz": (abs(x - y), x + y)}
+
+
 def parameters(names: list[str], base: mujoco.MjModel) -> sysid.ParameterDict:
     """A ParameterDict of `names` at the base model's values, bounded to [0, 5 x base] (floor if 0)."""
     check_names(names)
@@ -137,8 +159,7 @@ def parameters(names: list[str], base: mujoco.MjModel) -> sysid.ParameterDict:
         v = float(values[name])
         lo, hi = 0.0, 5 * v if v > 0 else PHYSICAL[name].floor
         if name in ("Iyy", "Izz"):  # MuJoCo compiles only inertias with A + B >= C
-            a, b = (values[o] for o in ("Ixx", "Iyy", "Izz") if o != name)
-            lo, hi = max(lo, abs(a - b)), min(hi, a + b)
+            lo, hi = max(lo, _inertia_bounds(values, names)[name][0]), min(hi, _inertia_bounds(values, names)[name][1])
         out.add(sysid.Parameter(name, v, lo, hi, modifier=_writer(name, base)))
     return out
 

@@ -43,7 +43,7 @@ def identify(
     params = parameters.parameters(names, base)
     windows = fit.cut_windows(recs, base, window_s, compared)
     say(f"{windows.count} windows of {window_s:g} s from {len(recs)} log(s) at {1 / recs[0].period_s:g} Hz")
-    est, residual = fit.fit(spec, params, windows, progress=say)
+    est, residual = fit.fit(parameters.unlimited(spec), params, windows, progress=say)
     wall = time.perf_counter() - started
     report = _report(est, recs, windows, model_path, wall)
     figures = out / "figures"
@@ -52,8 +52,13 @@ def identify(
     _identifiability_figure(est, figures / "identifiability.png")
     robot = out / ROBOT_FILE
     if report["converged"]:
-        residual.model(est.value)  # the fitted values into the spec (the figures replayed the initial ones)
-        xml = spec.to_xml()
+        for p in params.parameters.values():  # the fitted values into the robot's own spec, limits and all
+            p.modifier(spec, p)
+        fitted = "; ".join(
+            f"{r['name']} = {r['fitted']:.6g} +- {r['ci95_half_width']:.2g} {r['unit']}"
+            for r in report["parameters"] if r["identifiable"]
+        )  # fmt: skip
+        xml = f"<!-- wipmj identify from {', '.join(logs)} on {model_path}: {fitted} (95 %) -->\n" + spec.to_xml()
         check_names(mujoco.MjModel.from_xml_string(xml), robot)  # the testbench takes it as --model
         write_text(robot, xml)
         report["robot"] = str(robot)

@@ -22,6 +22,7 @@ from __future__ import annotations
 import glob
 import math
 import os
+import re
 import sys
 
 import mujoco
@@ -397,8 +398,9 @@ def actuate(k, c, s):
     """The torques the wheels get: the held command plus the excitation, through a weak or dead motor
     from its step on."""
     wl, wr = s["wl"], s["wr"]
-    if timeline.since(k, c["excite_on"]):
-        n = k - c["excite_on"]
+    tick = k - k % control_period(k, c)  # the excitation is held with the command it is added to
+    if timeline.since(tick, c["excite_on"]):
+        n = tick - c["excite_on"]
         common = c["excite_common"] * timeline.square(n, c["excite_period"])
         differential = c["excite_differential"] * timeline.square(n, int(round(c["excite_period"] * math.sqrt(2.0))))
         limit = c["tau_max"]  # no more than the motor limit the mixer keeps to
@@ -631,6 +633,7 @@ class LawError(EngineError):
     """A LawController's law that numba cannot compile; `reason` is numba's first line."""
 
     def __init__(self, name: str, reason: str):
+        reason = re.sub(r"\x1b\[[0-9;]*m", "", reason)  # numba colours its messages where colorama is installed
         super().__init__(f"controller {name!r}: its law does not compile ({reason})")
         self.reason = reason
 
