@@ -33,6 +33,9 @@ PY = sys.executable
 MODULES = {
     "wipmj/robot/mixer.py": ["test_mixer.py", "test_controllers.py", "test_analytic.py"],
     "wipmj/robot/motor.py": ["test_motor.py"],
+    "wipmj/identify/fit.py": ["test_identify.py"],
+    "wipmj/identify/mapping.py": ["test_identify.py"],
+    "wipmj/identify/parameters.py": ["test_identify.py"],
     "wipmj/randomise.py": ["test_randomise.py", "test_sweep.py"],
     "wipmj/robot/modelcheck.py": ["test_analytic.py", "test_motor.py", "test_cli.py"],
     "wipmj/robot/estimator.py": ["test_estimator.py", "test_model.py", "test_closed_loop.py"],

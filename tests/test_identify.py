@@ -117,20 +117,32 @@ def _foreign_writer():
     return module.write_foreign
 
 
+def test_a_foreign_log_through_its_mapping_reads_as_the_same_run_logged_by_wipmj(tmp_path):
+    """Another writer, topics, schema, units (deg/s, g, deg, rpm, mN m), a mirrored right wheel and
+    wall-clock stamps: the mapping undoes each, to the round-off of the unit conversions."""
+    log = _log(tmp_path, DEFAULT_MODEL, NOISY, "own", 0.5)
+    foreign, mapping = tmp_path / "foreign.mcap", tmp_path / "foreign.toml"
+    _foreign_writer()(log, foreign, mapping)
+    from wipmj.identify import mapping as mapping_module
+
+    own, other = recording.from_wipmj_log(log), mapping_module.read(foreign, mapping_module.load(mapping))
+    assert other.groups == own.groups == ("gyro", "quat", "enc_pos", "enc_vel", "accel")
+    assert np.allclose(other.t, own.t, atol=1e-9)
+    assert np.allclose(other.sensors, own.sensors, atol=1e-9, equal_nan=True)
+    assert np.allclose(other.torque, own.torque, atol=1e-12)
+    # every second sample, at 500 Hz: the same samples, on a grid of 2 ms
+    _foreign_writer()(log, foreign, mapping, every=2)
+    half = mapping_module.read(foreign, mapping_module.load(mapping))
+    assert half.period_s == pytest.approx(0.002) and np.allclose(half.sensors, own.sensors[::2], atol=1e-9)
+
+
 @pytest.mark.slow
 def test_a_foreign_log_through_its_mapping_fits_what_the_same_run_logged_by_wipmj_fits(variant_log):
     tmp, _, log = variant_log
     foreign, mapping = tmp / "foreign.mcap", tmp / "foreign.toml"
     _foreign_writer()(log, foreign, mapping)
-    own, other = recording.from_wipmj_log(log), None
-    from wipmj.identify import mapping as mapping_module
-
-    other = mapping_module.read(foreign, mapping_module.load(mapping))
-    assert np.allclose(other.t, own.t, atol=1e-9)
-    assert np.allclose(other.sensors, own.sensors, atol=1e-9, equal_nan=True)
-    assert np.allclose(other.torque, own.torque, atol=1e-12)
     for name, args in (("own", [str(log)]), ("foreign", [str(foreign), "--mapping", str(mapping)])):
-        assert main(["identify", *args, "--fit", "M,L", "--out", str(tmp / name), "-q"]) == 0
+        assert main(["identify", *args, "--fit", "M,L,Iyy", "--out", str(tmp / name), "-q"]) == 0
     a, b = (json.loads((tmp / n / "report.json").read_text())["parameters"] for n in ("own", "foreign"))
     for ra, rb in zip(a, b):
         assert rb["fitted"] == pytest.approx(ra["fitted"], rel=1e-4)

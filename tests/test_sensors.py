@@ -44,7 +44,7 @@ class _Stages:
 
     def motors(self, k: int, tau_l: float, tau_r: float) -> tuple:
         self.s["wl"], self.s["wr"] = tau_l, tau_r
-        return engine.actuate(k, self.c, self.s)
+        return engine.actuate(k, self.c, self.s, engine.control_period(k, self.c))
 
     def delayed(self, tau_l: float, tau_r: float) -> tuple:
         self.s["wl"], self.s["wr"] = tau_l, tau_r
@@ -137,6 +137,21 @@ def test_a_weak_left_motor_scales_only_the_left_wheel_from_its_time():
     f = _Stages('[motor_fault]\nt_s = 2.0\nwheel = "left"\ntorque_factor = 0.5\n')
     assert f.motors(1999, 4.0, -6.0) == (4.0, -6.0)
     assert f.motors(2000, 4.0, -6.0) == f.motors(9500, 4.0, -6.0) == (2.0, -6.0)  # and on
+
+
+def test_the_excitation_adds_square_waves_held_at_the_control_rate_within_the_limit():
+    # 10 % and 5 % of a 20 N m limit from t = 1 s; common period 0.4 s (200 steps up, 200 down),
+    # differential period round(400 sqrt 2) = 566 steps (283 up); at 100 Hz held for 10 steps.
+    f = _Stages("[run]\ncontrol_rate_hz = 100.0\n\n[excitation]\nt_s = 1.0\ncommon_of_limit = 0.1\n"
+                "differential_of_limit = 0.05\nperiod_s = 0.4\n")  # fmt: skip
+    f.c["tau_max"] = 20.0
+    assert f.motors(999, 3.0, -3.0) == (3.0, -3.0)  # not yet
+    assert f.motors(1000, 3.0, -3.0) == (3.0 + 2.0 - 1.0, -3.0 + 2.0 + 1.0)
+    assert f.motors(1199, 3.0, -3.0) == f.motors(1190, 3.0, -3.0) == (4.0, 0.0)  # the tick at 1190 is held
+    assert f.motors(1200, 3.0, -3.0) == (3.0 - 2.0 - 1.0, -3.0 - 2.0 + 1.0)  # common flips at 200 steps
+    # the differential flips at 283 steps, but the controller's tick is 1280: held until 1290
+    assert f.motors(1289, 3.0, -3.0) == (0.0, -4.0) and f.motors(1290, 3.0, -3.0) == (3.0 - 2.0 + 1.0, -3.0 - 2.0 - 1.0)
+    assert f.motors(1000, 19.5, -19.5) == (20.0, -19.5 + 2.0 + 1.0)  # 20.5 clipped to the limit
 
 
 def test_an_actuator_delay_sends_zero_torque_until_its_first_command_arrives():

@@ -98,12 +98,13 @@ SCHEMA: dict[str, dict[str, tuple[str, object]]] = {
     "gyro_saturation": {"t_s": ("nonneg", 0.0), "limit_rad_s": ("pos", 4.36)},
     "obstacle": {"distance_m": ("pos", 1.0), "height_m": ("pos", 0.02), "length_m": ("pos", 0.3)},
     # A known torque added to the controller's wheel commands from t_s on, for system identification
-    # (docs/identify.md): square waves, common_nm on both wheels (tilt and forward) with period_s,
-    # differential_nm opposite on the two (yaw) with period sqrt(2) period_s. The log's /control holds it.
+    # (docs/identify.md): square waves, common_of_limit x the motor limit on both wheels (tilt and
+    # forward) with period_s, differential_of_limit x it opposite on the two (yaw) with period
+    # sqrt(2) period_s; a share of the limit, so that one scenario suits every robot. In /control.
     "excitation": {
         "t_s": ("nonneg", 0.0),
-        "common_nm": ("nonneg", 0.0),
-        "differential_nm": ("nonneg", 0.0),
+        "common_of_limit": ("fraction", 0.0),
+        "differential_of_limit": ("fraction", 0.0),
         "period_s": ("pos", 0.5),
     },  # fmt: skip
     # What validate checks (docs/validation.md); each key overrides what the scenario's content implies.
@@ -141,6 +142,7 @@ ACCEPTED = {
     "pos": f"a number from {MIN_POSITIVE:g} to {MAX_MAGNITUDE:g}",
     "nonneg": f"0, or a number from {MIN_POSITIVE:g} to {MAX_MAGNITUDE:g}",
     "int_nonneg": f"an integer from 0 to {MAX_MAGNITUDE:.0f}",
+    "fraction": "a number from 0 to 1",
     "bool": "true or false",
     "str": "a string",
     "sensor_mode": "'freeze' (hold the last reading) or 'zero' (readings drop to 0)",
@@ -242,10 +244,11 @@ def _check_value(where: str, kind: str, value: object) -> object:
             kind == "real"
             or (kind == "pos" and value > 0 and not tiny)
             or (kind == "nonneg" and value >= 0 and not tiny)
+            or (kind == "fraction" and 0 <= value <= 1)
         )
     if not ok:
         raise ScenarioError(f"{where} = {_short(value)}: expected {ACCEPTED[kind]}")
-    return float(value) if kind in ("real", "pos", "nonneg") else value
+    return float(value) if kind in ("real", "pos", "nonneg", "fraction") else value
 
 
 def _short(value: object) -> str:

@@ -394,16 +394,18 @@ def delay(c, s, queue):
 
 
 @register_jitable(inline="always")
-def actuate(k, c, s):
+def actuate(k, c, s, period):
     """The torques the wheels get: the held command plus the excitation, through a weak or dead motor
     from its step on."""
     wl, wr = s["wl"], s["wr"]
-    tick = k - k % control_period(k, c)  # the excitation is held with the command it is added to
+    tick = k - k % period  # the last control update's step: the excitation is held with its command
     if timeline.since(tick, c["excite_on"]):
         n = tick - c["excite_on"]
-        common = c["excite_common"] * timeline.square(n, c["excite_period"])
-        differential = c["excite_differential"] * timeline.square(n, int(round(c["excite_period"] * math.sqrt(2.0))))
-        limit = c["tau_max"]  # no more than the motor limit the mixer keeps to
+        limit = c["tau_max"]  # the excitation's unit, and no more than the limit the mixer keeps to
+        common = limit * c["excite_common"] * timeline.square(n, c["excite_period"])
+        differential = (
+            limit * c["excite_differential"] * timeline.square(n, int(round(c["excite_period"] * math.sqrt(2.0))))
+        )
         wl = min(max(wl + common - differential, -limit), limit)
         wr = min(max(wr + common + differential, -limit), limit)
     if timeline.since(k, c["motor_on"]):
@@ -550,7 +552,7 @@ def run_block(k0, k1, r0, cfg, state, ctl, sig, mj, an, normals, buf, extra, law
                     s["phase"] = 2
                     return PROJECT, k
             delay(c, s, queue)
-        command_l, command_r = actuate(k, c, s)
+        command_l, command_r = actuate(k, c, s, period)
         applied_l, applied_r = drive(c, mj, an, command_l, command_r)
         record(k, c, s, ctl, buf[k - r0], extra, k - r0, y, mj, an, command_l, command_r, applied_l, applied_r)
         step_plant(k, c, s, mj, an, command_l, command_r, applied_l, applied_r)

@@ -54,8 +54,8 @@ class Timeline:
     delay: int = 0  # actuator delay in control periods
     excite_on: int = NONE  # the excitation's square waves, from this step on (scenario [excitation]) ...
     excite_period: int = 0  # ... the common wave's period in steps (the differential's: sqrt(2) times)
-    excite_common: float = 0.0  # [N m] on both wheels
-    excite_differential: float = 0.0  # [N m] + on the right wheel, - on the left
+    excite_common: float = 0.0  # on both wheels, as a share of the motor limit
+    excite_differential: float = 0.0  # + on the right wheel, - on the left, as a share of the limit
     imu_delay: int = 0  # the IMU's readings this many steps old ...
     enc_delay: int = 0  # ... and the encoders'
     imu_every: int = 1  # the IMU sampled every this many steps, held between ...
@@ -149,7 +149,7 @@ def build(scenario, dt: float) -> Timeline:
         )
     if ex := f.get("excitation"):
         t.update(excite_on=first_step_at(ex["t_s"], dt), excite_period=max(2, _steps(ex["period_s"], dt)),
-                 excite_common=ex["common_nm"], excite_differential=ex["differential_nm"])  # fmt: skip
+                 excite_common=ex["common_of_limit"], excite_differential=ex["differential_of_limit"])  # fmt: skip
     if delay := f.get("actuator_delay"):
         t.update(delay=delay["periods"])
     if timing := scenario.sensor_timing:
