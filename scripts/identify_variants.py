@@ -1,7 +1,8 @@
 """`wipmj identify` on robots whose truth we know: model variants of models/wip.xml, each made by
 editing the MJCF text (not by the fit's own writers), run through the excite scenario with noisy
 sensors, logged, and identified from models/wip.xml. Prints the table of docs/identify.md and, with
---seeds N, how often the 95 % intervals hold the truth over N noise seeds.
+--seeds N, how often the 95 % intervals hold the truth over N noise seeds (the first variant, and
+models/wip.xml itself with M and L fitted).
 
     python scripts/identify_variants.py [--duration 6] [--seeds 0] [--jobs 2] [--out identify-variants]
 """
@@ -56,6 +57,7 @@ def variant_xml(subs) -> str:
 
 
 WEAK = 0.8  # the weaker motor's torque per unit command
+BASE = "models/wip.xml itself"
 
 
 def _foreign_writer():
@@ -108,23 +110,24 @@ def main() -> None:
     ap.add_argument("--table", metavar="RESULTS.json", help="only print the table of an earlier run's results.json")
     a = ap.parse_args()
     if a.table:
-        print(table(json.loads(Path(a.table).read_text()), 1))
+        print(table(json.loads(Path(a.table).read_text())))
         return
     out = Path(a.out)
     tasks = [(name, subs, fit, 1) for name, (subs, fit) in VARIANTS.items()]
     first = next(iter(VARIANTS))
     tasks += [(first, *VARIANTS[first], 100 + s) for s in range(a.seeds)]
+    tasks += [(BASE, [], "M,L", 200 + s) for s in range(a.seeds)]  # the base robot itself, M and L
     with ThreadPoolExecutor(a.jobs) as pool:
         results = list(pool.map(lambda t: one(out, *t, a.duration), tasks))
     (out / "results.json").write_text(json.dumps(results, indent=1))
-    print(table(results, a.seeds))
+    print(table(results))
 
 
 def _g(value, digits: int) -> str:
     return "∞" if value is None else f"{value:.{digits}g}"
 
 
-def table(results: list[dict], seeds: int) -> str:
+def table(results: list[dict]) -> str:
     lines = ["| variant | parameter | truth | fitted ± 95 % | error | truth inside | identifiable | wall |",
              "|---|---|---|---|---|---|---|---|"]  # fmt: skip
     for r in [r for r in results if r["seed"] < 100]:
@@ -134,14 +137,14 @@ def table(results: list[dict], seeds: int) -> str:
                          f"{('yes' if row['inside'] else 'no') if row['identifiable'] else 'n/a'} | "
                          f"{'yes' if row['identifiable'] else 'no'} | "
                          f"{r['wall_s']:.0f} s |")  # fmt: skip
-    repeated = [r for r in results if r["seed"] >= 100]
-    if seeds and repeated:
+    for name in dict.fromkeys(r["variant"] for r in results if r["seed"] >= 100):
+        repeated = [r for r in results if r["seed"] >= 100 and r["variant"] == name]
         lines.append("")
-        for name in [row["name"] for row in repeated[0]["rows"]]:
-            hits = [next(row for row in r["rows"] if row["name"] == name) for r in repeated]
+        for p in [row["name"] for row in repeated[0]["rows"]]:
+            hits = [next(row for row in r["rows"] if row["name"] == p) for r in repeated]
             errors = [h["error_pct"] for h in hits]
             inside, pooled = sum(h["inside"] for h in hits), sum(h["inside_pooled"] for h in hits)
-            lines.append(f"- {repeated[0]['variant']}, {name}: the truth inside the window-clustered 95 % interval in "
+            lines.append(f"- {name}, {p}: the truth inside the window-clustered 95 % interval in "
                          f"{inside} of {len(hits)} seeds, inside the pooled one in {pooled}; "
                          f"errors {min(errors):+.1f} to {max(errors):+.1f} %")  # fmt: skip
     return "\n".join(lines)

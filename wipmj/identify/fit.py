@@ -91,15 +91,19 @@ def _smoothed(y: np.ndarray, period_s: float) -> np.ndarray:
 
 def rest_height(model: mujoco.MjModel) -> float:
     """The axle's height standing upright at rest: R less the soft contact's sink (~0.07 mm for
-    models/wip.xml), so that a window does not start with the robot dropping onto its wheels."""
+    models/wip.xml), so that a window does not start with the robot dropping onto its wheels. Held
+    upright and still but free to move vertically, it settles as the contact's critically damped
+    spring-damper does (solref's time constant, 0.02 s by default)."""
     data = mujoco.MjData(model)
     idx = Indices(model)
-    q = idx.root_qpos
+    q, z = idx.root_qpos, idx.root_dof + 2
     data.qpos[q + 2] = extract_params(model).R
-    for _ in range(int(0.3 / model.opt.timestep)):
+    for _ in range(int(0.5 / model.opt.timestep)):
         mujoco.mj_step(model, data)
-        data.qpos[q + 3 : q + 7] = (1.0, 0.0, 0.0, 0.0)  # held upright and still, free to sink
+        data.qpos[q + 3 : q + 7] = (1.0, 0.0, 0.0, 0.0)
+        vz = data.qvel[z]
         data.qvel[:] = 0.0
+        data.qvel[z] = vz
     return float(data.qpos[q + 2])
 
 
