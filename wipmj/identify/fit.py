@@ -62,7 +62,6 @@ class Windows:
     controls: np.ndarray  # (K, nstep, nu) wheel torques per physics step (zero-order hold)
     measured: np.ndarray  # (K, W, 14) the recorded sensors of the window's samples
     times: np.ndarray  # (K, W) their times [s]
-    source: np.ndarray  # (K,) the recording each window comes from (index)
     rolling: np.ndarray  # (K, nv, 3) qvel = rolling[w] @ [omega, v, alpha_dot] at the window's start
     sub: int  # physics steps per recorded sample
     groups: tuple[str, ...]  # the sensor groups compared
@@ -162,8 +161,8 @@ def cut_windows(
     # the log's torques are the wheels'; an actuator's control is its torque before the gear (engine.py)
     gear = np.array([model.actuator(a).gear[0] for a in ACTUATORS])
     p, idx = extract_params(model), Indices(model)
-    starts, controls, measured, times, source, rolling = [], [], [], [], [], []
-    for i, rec in enumerate(recordings):
+    starts, controls, measured, times, rolling = [], [], [], [], []
+    for rec in recordings:
         smooth = _smoothed(rec.sensors, rec.period_s)
         for k0 in range(0, len(rec.t) - w + 1, w):
             starts.append(start_state(model, data, smooth[k0], rec.t[k0], height))
@@ -173,12 +172,10 @@ def cut_windows(
             controls.append(np.repeat(rec.torque[k0 : k0 + w] / gear, sub, axis=0)[: (w - 1) * sub + 1])
             measured.append(rec.sensors[k0 : k0 + w])
             times.append(rec.t[k0 : k0 + w])
-            source.append(i)
     if len(starts) < 2:
         raise FitError(f"the logs hold {len(starts)} window(s) of {window_s:g} s; a fit needs at least 2")
     return Windows(
-        np.array(starts), np.array(controls), np.array(measured), np.array(times), np.array(source),
-        np.array(rolling), sub, groups,
+        np.array(starts), np.array(controls), np.array(measured), np.array(times), np.array(rolling), sub, groups
     )  # fmt: skip
 
 
@@ -193,7 +190,6 @@ class Residual:
     def __init__(self, spec: mujoco.MjSpec, params: sysid.ParameterDict, windows: Windows, threads: int | None = None):
         self.spec, self.params, self.win = spec, params, windows
         model = spec.compile()
-        self.nq = model.nq
         self.columns = sensor_layout.sensordata_columns(model)
         self.threads = threads or min(os.cpu_count() or 1, 8)
         self.datas = [mujoco.MjData(model) for _ in range(self.threads)]
@@ -216,7 +212,9 @@ class Residual:
         for w in range(len(out)):
             q = out[w, self.quat : self.quat + 4].copy()
             mujoco.mju_mulQuat(out[w, self.quat : self.quat + 4], q, qy[w])
-        out[:, self.qvel :] += np.einsum("wij,wj->wi", self.win.rolling, d[:, [3, 2, 1]])
+        out[:, self.qvel : self.qvel + self.win.rolling.shape[1]] += np.einsum(
+            "wij,wj->wi", self.win.rolling, d[:, [3, 2, 1]]
+        )
         return out
 
     def model(self, x_phys: np.ndarray) -> mujoco.MjModel:
