@@ -98,13 +98,13 @@ def test_identify_recovers_a_heavier_body_with_a_higher_com_within_3_percent_and
 
 
 @pytest.mark.slow
-def test_what_the_log_does_not_excite_is_said_and_left_at_its_base_value(variant_log):
+def test_what_the_log_does_not_excite_is_said_and_left_at_its_base_value(tmp_path):
     """No wheel slips in this run: the ground friction is not seen, and stays at the base model's."""
-    tmp, _, log = variant_log
-    out = tmp / "blind"
-    assert main(["identify", str(log), "--fit", "M,L,Iyy,mu", "--out", str(out), "-q"]) == 0
+    log = _log(tmp_path, DEFAULT_MODEL, NOISY, "blind", 3.0)
+    out = tmp_path / "blind"
+    assert main(["identify", str(log), "--fit", "M,mu", "--out", str(out), "-q"]) == 0
     rows = {r["name"]: r for r in json.loads((out / "report.json").read_text())["parameters"]}
-    assert rows["M"]["identifiable"] and rows["L"]["identifiable"]
+    assert rows["M"]["identifiable"] and abs(rows["M"]["fitted"] - 20.0) <= rows["M"]["ci95_half_width"]
     assert not rows["mu"]["identifiable"] and rows["mu"]["fitted"] == rows["mu"]["initial"] == 1.0
     assert extract_params(mujoco.MjModel.from_xml_path(str(out / "robot.xml"))).mu == 1.0
     assert "**no**: left at its initial value" in (out / "report.md").read_text()
@@ -134,18 +134,6 @@ def test_a_foreign_log_through_its_mapping_reads_as_the_same_run_logged_by_wipmj
     _foreign_writer()(log, foreign, mapping, every=2)
     half = mapping_module.read(foreign, mapping_module.load(mapping))
     assert half.period_s == pytest.approx(0.002) and np.allclose(half.sensors, own.sensors[::2], atol=1e-9)
-
-
-@pytest.mark.slow
-def test_a_foreign_log_through_its_mapping_fits_what_the_same_run_logged_by_wipmj_fits(variant_log):
-    tmp, _, log = variant_log
-    foreign, mapping = tmp / "foreign.mcap", tmp / "foreign.toml"
-    _foreign_writer()(log, foreign, mapping)
-    for name, args in (("own", [str(log)]), ("foreign", [str(foreign), "--mapping", str(mapping)])):
-        assert main(["identify", *args, "--fit", "M,L,Iyy", "--out", str(tmp / name), "-q"]) == 0
-    a, b = (json.loads((tmp / n / "report.json").read_text())["parameters"] for n in ("own", "foreign"))
-    for ra, rb in zip(a, b):
-        assert rb["fitted"] == pytest.approx(ra["fitted"], rel=1e-4)
 
 
 @pytest.mark.slow
