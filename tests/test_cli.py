@@ -115,6 +115,20 @@ def test_help_explains_every_option():
         assert option in out.stdout
 
 
+def test_every_commands_help_prints_clean_text():
+    """No argparse escapes (`%%`, `%(...)s`) left in what a user reads, in any command's --help."""
+    import argparse
+
+    from wipmj.cli import build_parser
+
+    parser = build_parser()
+    (sub,) = [a for a in parser._actions if isinstance(a, argparse._SubParsersAction)]
+    assert {"run", "validate", "sweep", "identify"} <= set(sub.choices)
+    for name, command in sub.choices.items():
+        text = command.format_help()
+        assert "%%" not in text and "%(" not in text, name
+
+
 def test_version_and_lists(capsys):
     import mujoco
 

@@ -11,6 +11,7 @@ import math
 import os
 import signal
 import sys
+import textwrap
 import threading
 from pathlib import Path
 
@@ -755,7 +756,7 @@ def _add_sweep(sub) -> None:
         "sweep",
         help="Monte-Carlo or grid sweep of batched MuJoCo episodes",
         description="Run many episodes of SCENARIO with parameters drawn from --vary specs, in batches on a local "
-        "process pool or a Dask cluster; write episodes.csv, summary.json (success rate with a 95 %% interval), "
+        "process pool or a Dask cluster; write episodes.csv, summary.json (success rate with a 95 % interval), "
         "robustness.png and MCAP traces of the worst episodes.",
         formatter_class=argparse.RawDescriptionHelpFormatter,
         epilog="variables (KEY in --vary KEY=SPEC):\n"
@@ -804,10 +805,13 @@ def _add_identify(sub) -> None:
     ide = sub.add_parser(
         "identify",
         help="fit a robot's physical parameters to its logs and write the fitted MJCF",
-        description="Fit the base MJCF's physical parameters to the recorded sensors and wheel torques of one or "
-        "more logs (multiple shooting through MuJoCo; docs/identify.md), with 95 %% intervals and a verdict on "
-        "what each log can identify. Writes DIR/robot.xml (a converged fit only), report.md, report.json and "
-        "figures/. Exit 0 fitted, 1 the fit did not converge, 2 bad input.",
+        description=textwrap.fill(
+            "Fit the base MJCF's physical parameters to the recorded sensors and wheel torques of one or "
+            "more logs (multiple shooting through MuJoCo; docs/identify.md), with 95 % intervals and a verdict on "
+            "what each log can identify. Writes DIR/robot.xml (a converged fit only), report.md, report.json and "
+            "figures/. Exit 0 fitted, 1 the fit did not converge, 2 bad input.",
+            width=100,
+        ),
         formatter_class=argparse.RawDescriptionHelpFormatter,
         epilog="parameters:\n"
         + "\n".join(f"  {p.name:9s} [{p.unit}] {p.what}" for p in parameters.PHYSICAL.values())
