@@ -65,8 +65,9 @@ def _stamp(ns: int) -> dict:
     return {"sec": ns // 1_000_000_000, "nanosec": ns % 1_000_000_000}
 
 
-def write_foreign(src: str | Path, out: str | Path, mapping: str | Path, every: int = 1) -> int:
-    """Write out (MCAP) and mapping (TOML) from the wipmj log src, every `every`-th sample; the count."""
+def write_foreign(src: str | Path, out: str | Path, mapping: str | Path, every: int = 1, imu_from: int = 0) -> int:
+    """Write out (MCAP) and mapping (TOML) from the wipmj log src, every `every`-th sample; the count.
+    imu_from: the IMU's first message is that of sample imu_from (a node that comes up late)."""
     log = mcaplog.read_log(src, {"/sensors", "/control"})
     sensors, control = log.messages["/sensors"], log.messages["/control"]
     n = 0
@@ -101,6 +102,8 @@ def write_foreign(src: str | Path, out: str | Path, mapping: str | Path, every: 
                 "/wheel_cmd": {"header": {"stamp": _stamp(ns)}, "left": c["tau_l"] * 1e3, "right": c["tau_r"] * 1e3},
             }
             for topic, msg in msgs.items():
+                if topic == "/imu/data" and k < imu_from:
+                    continue
                 w.add_message(ids[topic], log_time=ns, publish_time=ns, data=json.dumps(msg).encode())
             n += 1
         w.finish()

@@ -42,6 +42,7 @@ MODULES = {
     "wipmj/loop/metrics.py": ["test_metrics.py", "test_runner_memory.py", "test_closed_loop.py"],
     "wipmj/studies/compare.py": ["test_metrics.py", "test_validate.py"],
     "wipmj/studies/validate.py": ["test_criteria.py", "test_validate.py", "test_metrics.py"],
+    "wipmj/studies/roa.py": ["test_roa.py"],
     "wipmj/studies/sweep.py": ["test_sweep.py"],
     "wipmj/logs/protowire.py": ["test_protowire.py", "test_viewer_schemas.py", "test_logging.py"],
     "wipmj/logs/mcaplog.py": [

@@ -134,6 +134,23 @@ def test_a_foreign_log_through_its_mapping_reads_as_the_same_run_logged_by_wipmj
     _foreign_writer()(log, foreign, mapping, every=2)
     half = mapping_module.read(foreign, mapping_module.load(mapping))
     assert half.period_s == pytest.approx(0.002) and np.allclose(half.sensors, own.sensors[::2], atol=1e-9)
+    # the IMU up 0.2 s after the motors: the recording is the span every signal covers, sample 200 on
+    _foreign_writer()(log, foreign, mapping, imu_from=200)
+    late = mapping_module.read(foreign, mapping_module.load(mapping))
+    assert len(late.t) == len(own.t) - 200 and np.allclose(late.sensors, own.sensors[200:], atol=1e-9)
+    assert np.allclose(late.torque, own.torque[200:], atol=1e-12)
+
+
+def test_a_sample_period_that_is_not_whole_physics_steps_is_refused():
+    from types import SimpleNamespace
+
+    from wipmj.identify import fit
+
+    model = mujoco.MjModel.from_xml_path(str(DEFAULT_MODEL))  # 1 ms steps
+    assert fit.steps_per_sample(SimpleNamespace(period_s=0.01, source="x"), model) == 10
+    for period in (0.0015, 0.0004):
+        with pytest.raises(fit.FitError, match="not a whole number"):
+            fit.steps_per_sample(SimpleNamespace(period_s=period, source="x"), model)
 
 
 @pytest.mark.slow
@@ -201,6 +218,12 @@ def test_bad_input_is_one_line_exit_2_and_writes_nothing(tmp_path, capsys):
     _one_line_error(capsys, ["identify", str(foreign), "--mapping", str(bad), "--out", str(out)], "furlongs", "rpm")
     bad.write_text(text.replace("[torque]", "[torques]"))
     _one_line_error(capsys, ["identify", str(foreign), "--mapping", str(bad), "--out", str(out)], "[torques]")
+    bad.write_text(text.replace('"velocity[1]"', '"velocity[7]"'))  # past the end of a list of 2
+    _one_line_error(capsys, ["identify", str(foreign), "--mapping", str(bad), "--out", str(out)], "velocity[7]")
+    bad.write_text(text.replace("sign = [1, -1]", "sign = [-1]", 1))
+    _one_line_error(capsys, ["identify", str(foreign), "--mapping", str(bad), "--out", str(out)], "[-1]", "2 numbers")
+    bad.write_text(text.replace("[torque]\n", "[torque]\nscale = 2\n"))
+    _one_line_error(capsys, ["identify", str(foreign), "--mapping", str(bad), "--out", str(out)], "unknown key 'scale'")
     assert not (out / "robot.xml").exists() and not (out / "report.json").exists()
 
 

@@ -547,6 +547,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_sweep(sub)
     _add_bench(sub)
     _add_identify(sub)
+    _add_roa(sub)
     _add_replay(sub)
     _add_inspect(sub)
     _add_list(sub)
@@ -797,6 +798,91 @@ def _add_bench(sub) -> None:
     be.add_argument("--seconds", type=float, default=20.0, help="simulated seconds per single episode (paper: 20)")
     be.add_argument("--json", metavar="FILE", help="also write the JSON here")
     be.set_defaults(func=cmd_bench)
+
+
+def _add_roa(sub) -> None:
+    from wipmj.robot.plants import PLANTS
+    from wipmj.studies import roa
+
+    box = roa.Box()
+    ro = sub.add_parser(
+        "roa",
+        help="each controller's region of attraction on each plant (bisection along rays from upright)",
+        description=textwrap.fill(
+            "The initial states from which each controller recovers (converged by "
+            f"{roa.DURATION_S - roa.HOLD_S:g} s of a {roa.DURATION_S:g} s episode and staying so, the motors "
+            "clipped at their limit), in two slices through upright at rest: (alpha0, alpha_dot0) and (alpha0, "
+            "v0), found by bisection along rays from upright in the search box. Writes roa.json, roa.md and a "
+            "figure per controller with every plant overlaid (docs/benchmark.md).",
+            width=100,
+        ),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog="Exit codes: 0 done (an empty region is a result, said in the table), 2 usage or input error.\n"
+        "example: wipmj roa --controller backstepping --controller lqr --out roa-out",
+    )
+    ro.add_argument(
+        "--controller", action="append", metavar="NAME",
+        help="a controller (repeatable; default backstepping and lqr): a built-in name or FILE.py:NAME",
+    )  # fmt: skip
+    ro.add_argument(
+        "--plant", action="append", choices=PLANTS, metavar="PLANT",
+        help=f"a plant (repeatable; default all: {', '.join(PLANTS)})",
+    )  # fmt: skip
+    _model_option(ro)
+    ro.add_argument("--rays", type=int, default=16, metavar="N", help="rays per slice, a multiple of 4 (default 16)")
+    ro.add_argument("--steps", type=int, default=7, metavar="K", help="bisection steps per ray (default 7)")
+    ro.add_argument("--tilt-max", type=float, default=box.tilt_deg, metavar="DEG",
+                    help=f"search box |alpha0| [deg] (default {box.tilt_deg:g}; below {roa.FALL_LIMIT_DEG:g})")  # fmt: skip
+    ro.add_argument("--rate-max", type=float, default=box.rate_rad_s, metavar="RAD_S",
+                    help=f"search box |alpha_dot0| [rad/s] (default {box.rate_rad_s:g})")  # fmt: skip
+    ro.add_argument("--speed-max", type=float, default=box.speed_m_s, metavar="M_S",
+                    help=f"search box |v0| [m/s] (default {box.speed_m_s:g})")  # fmt: skip
+    ro.add_argument("--out", default="roa-out", metavar="DIR", help="output directory (default roa-out)")
+    ro.add_argument("--force", action="store_true", help="overwrite an earlier roa.json in --out")
+    ro.add_argument("--json", metavar="FILE", help="also write roa.json here")
+    ro.add_argument("--jobs", type=int, default=os.cpu_count() or 1, metavar="N",
+                    help="rays run in parallel (default: number of CPUs)")  # fmt: skip
+    ro.set_defaults(func=cmd_roa, duration=None)
+
+
+def cmd_roa(args) -> int:
+    from wipmj.robot.plants import PLANTS
+    from wipmj.studies import roa
+
+    controllers = list(dict.fromkeys(args.controller or ["backstepping", "lqr"]))
+    plants = list(dict.fromkeys(args.plant or PLANTS))
+    for spec in controllers:
+        _check_controller(spec)
+    _check_jobs(args.jobs)
+    if args.rays < 4 or args.rays % 4:
+        raise UsageError(f"--rays {args.rays}: expected a multiple of 4 (>= 4), so that both axes are rays")
+    if args.steps < 1:
+        raise UsageError(f"--steps {args.steps}: expected an integer >= 1")
+    _check_positive(args.rate_max, "--rate-max", "a tilt rate in rad/s > 0")
+    _check_positive(args.speed_max, "--speed-max", "a speed in m/s > 0")
+    if not (math.isfinite(args.tilt_max) and 0 < args.tilt_max < roa.FALL_LIMIT_DEG):
+        raise UsageError(
+            f"--tilt-max {args.tilt_max}: expected degrees > 0 and < {roa.FALL_LIMIT_DEG:g} (the fall limit)"
+        )
+    if (Path(args.out) / "roa.json").exists() and not args.force:
+        raise UsageError(
+            f"--out {args.out!r} already holds roa.json; pass --force to overwrite, or choose another --out"
+        )
+    out, json_path = _report_dir(args, "--force to overwrite, or choose another --out")
+    box = roa.Box(args.tilt_max, args.rate_max, args.speed_max)
+    report = roa.run(controllers, plants, out, box=box, rays=args.rays, steps=args.steps, model=args.model,
+                     jobs=args.jobs, progress=not args.quiet)  # fmt: skip
+    if json_path:
+        write_json(json_path, report)
+    print(roa.table(report))
+    for r in report["regions"]:
+        if r["error"]:
+            print(f"wipmj roa: {r['controller']} cannot run on {r['plant']}: {r['error']}", file=sys.stderr)
+        elif r["empty"]:
+            print(f"wipmj roa: {r['controller']} on {r['plant']}: no recoverable start in the {r['slice']} slice",
+                  file=sys.stderr)  # fmt: skip
+    print(f"report: {out / 'roa.md'}; figures in {out / 'figures'} ({report['wall_s']:.0f} s)")
+    return EXIT_OK
 
 
 def _add_identify(sub) -> None:
