@@ -832,7 +832,7 @@ def _add_roa(sub) -> None:
     ro.add_argument("--rays", type=int, default=16, metavar="N", help="rays per slice, a multiple of 4 (default 16)")
     ro.add_argument("--steps", type=int, default=7, metavar="K", help="bisection steps per ray (default 7)")
     ro.add_argument("--tilt-max", type=float, default=box.tilt_deg, metavar="DEG",
-                    help=f"search box |alpha0| [deg] (default {box.tilt_deg:g}; below {roa.FALL_LIMIT_DEG:g})")  # fmt: skip
+                    help=f"search box |alpha0| [deg] (default {box.tilt_deg:g}; < {roa.FALL_LIMIT_DEG:g})")  # fmt: skip
     ro.add_argument("--rate-max", type=float, default=box.rate_rad_s, metavar="RAD_S",
                     help=f"search box |alpha_dot0| [rad/s] (default {box.rate_rad_s:g})")  # fmt: skip
     ro.add_argument("--speed-max", type=float, default=box.speed_m_s, metavar="M_S",
