@@ -7,6 +7,8 @@ import dataclasses
 import numpy as np
 
 from controllers import AdaptiveBackstepping, BacksteppingConfig, Lqr
+from controllers.pid_cascade import PidCascade
+from controllers.sliding_mode import SlidingMode
 from controllers.speed_loop import SpeedLoop
 from wipmj.robot import analytic
 from wipmj.robot.model import WipParams
@@ -20,6 +22,8 @@ DESCRIPTIONS = {
     "backstepping-speed": "the paper's law + an outer speed loop setting alpha_d (not in the paper)",
     "backstepping-normalised": "the paper's law with per-parameter adaptation gains scaled to each parameter",
     "lqr": "LQR on the linearised full model for tilt and speed, PD on heading",
+    "sliding-mode": "sliding surfaces on tilt and heading with a tanh boundary layer (model-based equivalent control)",
+    "pid-cascade": "PI on speed setting the tilt, PID on tilt, PD on heading (the hobby robot's cascade)",
 }
 # What each backstepping controller sets on top of BacksteppingConfig() (the paper's law).
 VARIANTS = {
@@ -68,6 +72,11 @@ def make_controller(name: str, p: WipParams, overrides: dict | None = None):
     if name == "lqr":
         A, B = linearise_forward_tilt(p)
         return Lqr(A, B, p.m11_upright, name=name)
+    if name == "pid-cascade":
+        A, B = linearise_forward_tilt(p)
+        return PidCascade(A, B, p.m11_upright, name=name)
+    if name == "sliding-mode":
+        return SlidingMode(p, name=name)
     if name == "backstepping-speed":
         inner = make_controller("backstepping", p, overrides)
         return SpeedLoop(inner, name=name)

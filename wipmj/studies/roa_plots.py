@@ -24,7 +24,7 @@ def file_stem(controller: str) -> str:
 def plot_controller(report: dict, controller: str, path) -> None:
     """report: roa.run's, its "slices" {name: [state key, axis label, unit, half-width of the box]}."""
     tilt = report["box"]["tilt_deg"]
-    fig, axes = plt.subplots(1, 2, figsize=(11, 5.2))
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.9))
     for ax, (slice_, (_, label, unit, second)) in zip(axes, report["slices"].items()):
         ax.plot([-tilt, tilt, tilt, -tilt, -tilt], [-second, -second, second, second, -second],
                 color="0.6", lw=0.8, ls="--")  # fmt: skip
@@ -38,7 +38,7 @@ def plot_controller(report: dict, controller: str, path) -> None:
             x, y = np.array(r["boundary"] + r["boundary"][:1]).T
             ax.fill(x, y, color=color, alpha=0.08, zorder=z)
             ax.plot(x, y, color=color, ls=ls, lw=lw, marker=".", ms=4, zorder=z,
-                    label=f"{r['plant']}: {100 * r['area_share']:.0f} % of the box")  # fmt: skip
+                    label=f"{r['plant']} ({100 * r['area_share']:.0f} %)")  # fmt: skip
         ax.set_xlabel("initial tilt alpha0 [deg]")
         ax.set_ylabel(label)
         ax.set_xlim(-1.05 * tilt, 1.05 * tilt)
@@ -47,7 +47,8 @@ def plot_controller(report: dict, controller: str, path) -> None:
         ax.axvline(0, color="0.85", lw=0.6, zorder=0)
         ax.legend(fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.14), ncol=3, frameon=False)
         ax.set_title(f"(alpha0, {'alpha_dot0' if slice_ == 'rate' else 'v0'}), the rest 0 [{unit}]", fontsize=10)
-    fig.suptitle(f"{controller}: starts recovered from (inside each line), dashed: the search box", fontsize=11)
-    fig.subplots_adjust(left=0.07, right=0.98, bottom=0.24, top=0.86, wspace=0.25)
+    fig.suptitle(f"{controller}: the starts it recovers from, inside each plant's line (in brackets: share of the "
+                 "search box, dashed)", fontsize=11)  # fmt: skip
+    fig.subplots_adjust(left=0.07, right=0.98, bottom=0.2, top=0.87, wspace=0.25)
     save_figure(fig, path, dpi=110)
     plt.close(fig)
