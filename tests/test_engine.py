@@ -97,14 +97,20 @@ def test_every_scenario_is_the_same_on_both_engines(name):
         assert_close(own, compiled)
 
 
-# nudge is push with a smaller force: the same stages, nothing more to compare
+# nudge is push with a smaller force: the same stages, nothing more to compare. sliding-mode is a
+# LawController like pid-cascade (whose path through the loop is the same, with a state), mpc a Python
+# controller (test_a_python_controller_runs_in_the_compiled_loop_as_in_the_python_one): both are in
+# the default run's every controller x plant comparison
+MATRIX_CONTROLLERS = [c for c in catalog.CONTROLLERS if c not in ("sliding-mode", "mpc")]
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("name", [n for n in scenario.builtin_names() if n != "nudge"])
 def test_full_matrix_scenario_controller_plant(name):
     # Every controller on every plant through every event of the scenario (the Python form runs at
     # ~12 000 steps/s: the whole matrix at full length, 5.4e6 steps, was compared once, 2026-12-17).
     sc = through_its_events(scenario.load(name))
-    for controller in catalog.CONTROLLERS:
+    for controller in MATRIX_CONTROLLERS:
         for plant_name in plants.PLANTS if not sc.shaped_floor else ("mujoco",):  # the analytic floor is flat
             assert_same(*both(sc, controller, plant_name))
 

@@ -33,7 +33,8 @@ def weak_motor_warning(p, scenario) -> str:
         return ""
     return (
         f"the motors give 2 x {stall:.3g} N m at stall, below the gravity torque {need:.3g} N m at the initial "
-        f"tilt {math.degrees(float(scenario.zeta0[2])):.1f} deg: the robot cannot be held up from there"
+        f"tilt {math.degrees(float(scenario.zeta0[2])):.1f} deg: they cannot hold the body still there; only driving "
+        "the wheels under it can bring it up (wipmj roa: from where a controller does)"
     )
 
 

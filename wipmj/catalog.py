@@ -7,6 +7,7 @@ import dataclasses
 import numpy as np
 
 from controllers import AdaptiveBackstepping, BacksteppingConfig, Lqr
+from controllers.mpc import Mpc
 from controllers.pid_cascade import PidCascade
 from controllers.sliding_mode import SlidingMode
 from controllers.speed_loop import SpeedLoop
@@ -22,8 +23,9 @@ DESCRIPTIONS = {
     "backstepping-speed": "the paper's law + an outer speed loop setting alpha_d (not in the paper)",
     "backstepping-normalised": "the paper's law with per-parameter adaptation gains scaled to each parameter",
     "lqr": "LQR on the linearised full model for tilt and speed, PD on heading",
-    "sliding-mode": "sliding surfaces on tilt and heading with a tanh boundary layer (model-based equivalent control)",
+    "sliding-mode": "sliding surfaces on tilt and heading, tanh boundary layer, the full model's equivalent control",
     "pid-cascade": "PI on speed setting the tilt, PID on tilt, PD on heading (the hobby robot's cascade)",
+    "mpc": "linear MPC: the LQR cost over 0.5 s with the wheels' torque limit as a constraint (DAQP), PD on heading",
 }
 # What each backstepping controller sets on top of BacksteppingConfig() (the paper's law).
 VARIANTS = {
@@ -75,6 +77,9 @@ def make_controller(name: str, p: WipParams, overrides: dict | None = None):
     if name == "pid-cascade":
         A, B = linearise_forward_tilt(p)
         return PidCascade(A, B, p.m11_upright, name=name)
+    if name == "mpc":
+        A, B = linearise_forward_tilt(p)
+        return Mpc(A, B, p.m11_upright, p.R, p.D, p.tau_max, name=name)
     if name == "sliding-mode":
         return SlidingMode(p, name=name)
     if name == "backstepping-speed":

@@ -1,0 +1,106 @@
+"""The benchmark's built-in baselines against sources of their own: sliding-mode's equivalent control
+against the analytic model's accelerations, pid-cascade's gain rule against the eigenvalues of the
+linearised loop, mpc's QP against scipy's discrete LQR, scipy's zero-order hold and a rollout of the
+dynamics minimised by L-BFGS-B, and its torque constraint against the loop's saturation flags."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+import scipy.linalg
+import scipy.optimize
+import scipy.signal
+
+from controllers.mpc import Mpc, discretise
+from wipmj import assembly, catalog
+from wipmj.loop import metrics
+from wipmj.loop.runner import run_episode
+from wipmj.robot import analytic
+from wipmj.robot.model import extract_params, load_model
+from wipmj.studies import roa
+
+P = extract_params(load_model(None))
+
+
+def _wheels(tau1, tau2):
+    return np.array([0.5 * P.R * tau2 - P.R * tau1 / P.D, 0.5 * P.R * tau2 + P.R * tau1 / P.D])
+
+
+@pytest.mark.parametrize("alpha, alpha_dot, v", [(0.2, 0.5, 0.3), (-0.7, -1.5, -1.0), (1.1, 2.0, 0.0)])
+def test_sliding_modes_tilt_acceleration_is_what_it_asks_for_on_the_full_model(alpha, alpha_dot, v):
+    """On the full model without friction and armature (what its equivalent control assumes), the
+    tilt acceleration of its tau2 is u = alpha_d'' - lam e' - k tanh(sigma / phi) - eta sigma."""
+    bare = dataclasses.replace(P, B=0.0, armature=0.0)
+    ctrl = catalog.make_controller("sliding-mode", bare)
+    lam, eta, k, phi = ctrl.law_parameters()[6:10]
+    state, ref = np.array([0.0, 0.0, alpha, 0.0, v, alpha_dot]), np.zeros(9)
+    tau1, tau2, _ = type(ctrl).law(ctrl.law_parameters(), np.zeros(0), np.zeros(0), 0.0, state, ref)
+    sigma = alpha_dot + lam * alpha
+    asked = -lam * alpha_dot - k * math.tanh(sigma / phi) - eta * sigma
+    acc = analytic.accel(bare, np.array([0.0, 0.0, alpha]), np.array([0.0, v, alpha_dot]), _wheels(tau1, tau2), "full")
+    assert acc[2] == pytest.approx(asked, rel=1e-9, abs=1e-9)
+
+
+def test_pid_cascades_gain_rule_places_the_inner_poles_and_keeps_the_whole_loop_stable():
+    A, B = catalog.linearise_forward_tilt(P)
+    m11, kp, ki, kd, kv, kiv, _, _, _ = catalog.make_controller("pid-cascade", P).law_parameters()
+    a, a_r, b = A[1, 0], A[1, 1], B[1, 0]
+    inner = np.array([[0.0, 1.0], [a + b * kp, a_r + b * kd]])
+    assert np.allclose(np.linalg.eigvals(inner), -2 * math.sqrt(a), atol=1e-3)  # a double pole at -2 sqrt(a)
+    # the whole linear loop, x = [alpha, alpha_dot, v, int e_a, int e_v], alpha_c = -(kv v + kiv int e_v):
+    # tau2 = kp (alpha - alpha_c) + ki int e_a + kd alpha_dot
+    gain = np.array([kp, kd, kp * kv, ki, kp * kiv])  # tau2 = gain @ x
+    closed = np.zeros((5, 5))
+    closed[:3, :3] = A
+    closed[:3] += B @ gain[None, :]
+    closed[3] = [1.0, 0.0, kv, 0.0, kiv]  # d/dt int e_a = alpha - alpha_c
+    closed[4] = [0.0, 0.0, 1.0, 0.0, 0.0]
+    assert np.linalg.eigvals(closed).real.max() < -0.1
+
+
+def _mpc():
+    A, B = catalog.linearise_forward_tilt(P)
+    return A, B, Mpc(A, B, P.m11_upright, P.R, P.D, P.tau_max)
+
+
+def test_mpc_is_the_discrete_lqr_while_no_limit_binds_and_the_cost_minimum_when_one_does():
+    A, B, mpc = _mpc()
+    h, w = mpc.config.sample_s, mpc.config.weights
+    Ad, Bd = scipy.signal.cont2discrete((A, B, np.eye(3), np.zeros((3, 1))), h, method="zoh")[:2]
+    assert np.allclose(discretise(A, B, h)[0], Ad, atol=1e-12) and np.allclose(discretise(A, B, h)[1], Bd, atol=1e-12)
+    Q, R = np.diag([w.q_alpha, w.q_alpha_dot, w.q_v]) * h, w.r_tau2 * h
+    Pd = scipy.linalg.solve_discrete_are(Ad, Bd, Q, np.array([[R]]))
+    K = np.linalg.solve(R + Bd.T @ Pd @ Bd, Bd.T @ Pd @ Ad).ravel()
+    small = np.array([0.01, -0.02, 0.05])
+    u, flag = mpc.move(small, 1e6)
+    assert flag == 1 and u == pytest.approx(-K @ small, rel=1e-6)
+
+    def cost(U, x0):  # the horizon rolled out step by step
+        x, total = x0.copy(), 0.0
+        for u_k in U:
+            total += x @ Q @ x + R * u_k * u_k
+            x = Ad @ x + Bd.ravel() * u_k
+        return total + x @ Pd @ x
+
+    big, limit = np.array([0.5, 1.0, -0.5]), 60.0  # -K x ~ -600 N: the limit binds
+    N = mpc.config.horizon
+    best = scipy.optimize.minimize(cost, np.zeros(N), args=(big,), method="L-BFGS-B", bounds=[(-limit, limit)] * N,
+                                   options={"ftol": 1e-15, "gtol": 1e-10, "maxiter": 20000})  # fmt: skip
+    u, flag = mpc.move(big, limit)
+    assert flag == 1 and abs(-K @ big) > limit
+    assert u == pytest.approx(best.x[0], abs=1e-3 * limit)
+
+
+def test_mpc_keeps_each_wheel_within_its_limit_where_lqr_saturates():
+    """From 40 deg the LQR asks for more than the motors give; the MPC's constraint, with the heading's
+    share of each wheel, never does (the loop's saturation flags, set by the mixer)."""
+    sc = roa.scenario_at(roa.base_scenario(), "rate", 40.0, 0.0)
+    out = {}
+    for name in ("lqr", "mpc"):
+        plant, ctrl = assembly.build("full", None, name, sc)
+        out[name] = metrics.summarize(run_episode(plant, ctrl, sc, keep=0))
+    assert out["lqr"]["saturation_fraction"] > 0.0
+    assert out["mpc"]["saturation_fraction"] == 0.0 and out["mpc"]["status"] == "ok"
