@@ -548,6 +548,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_bench(sub)
     _add_identify(sub)
     _add_roa(sub)
+    _add_benchmark(sub)
     _add_replay(sub)
     _add_inspect(sub)
     _add_list(sub)
@@ -882,6 +883,89 @@ def cmd_roa(args) -> int:
             print(f"wipmj roa: {r['controller']} on {r['plant']}: no recoverable start in the {r['slice']} slice",
                   file=sys.stderr)  # fmt: skip
     print(f"report: {out / 'roa.md'}; figures in {out / 'figures'} ({report['wall_s']:.0f} s)")
+    return EXIT_OK
+
+
+BENCHMARK_CONTROLLERS = ("backstepping", "backstepping-safe", "lqr", "sliding-mode", "pid-cascade", "mpc")
+
+
+def _add_benchmark(sub) -> None:
+    from wipmj.robot.plants import PLANTS
+
+    bm = sub.add_parser(
+        "benchmark",
+        help="controllers side by side: performance, region of attraction, robustness, compute (per plant)",
+        description=textwrap.fill(
+            "One table per plant, a row per controller: t_converge, ISE of tilt and heading, control energy and "
+            "peak torque on the paper scenario; the largest tilt recovered from rest and the region of attraction's "
+            "share (wipmj roa); the share of seeded draws (mass and CoM height +-30 %, unknown to the controller, "
+            "and pushes up to 100 N) recovered, with its 95 % interval; wall time per step. The same draws for "
+            "every controller. Writes benchmark.json, benchmark.csv, benchmark.md and figures (docs/benchmark.md). "
+            "Not `wipmj bench`, which measures the testbench's own speed.",
+            width=100,
+        ),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog="Exit codes: 0 done (a controller that cannot run on a plant is said in its row), 2 usage or "
+        "input error.\nexample: wipmj benchmark --out benchmark-out\n"
+        "example: wipmj benchmark --controller lqr --controller examples/pd_compiled.py:PdCompiled --robot nxtway-gs",
+    )
+    bm.add_argument(
+        "--controller", action="append", metavar="NAME",
+        help=f"a controller (repeatable; default {', '.join(BENCHMARK_CONTROLLERS)}): a built-in or FILE.py:NAME",
+    )  # fmt: skip
+    bm.add_argument(
+        "--plant", action="append", choices=PLANTS, metavar="PLANT",
+        help=f"a plant (repeatable; default all: {', '.join(PLANTS)})",
+    )  # fmt: skip
+    _model_option(bm)
+    bm.add_argument("--episodes", type=int, default=100, metavar="N", help="robustness draws per plant (default 100)")
+    bm.add_argument("--seed", type=int, default=0, metavar="S", help="seed of the robustness draws (default 0)")
+    bm.add_argument("--rays", type=int, default=16, metavar="N", help="ROA rays, a multiple of 4 (default 16)")
+    bm.add_argument("--steps", type=int, default=6, metavar="K", help="ROA bisection steps per ray (default 6)")
+    bm.add_argument("--out", default="benchmark-out", metavar="DIR", help="output directory (default benchmark-out)")
+    bm.add_argument("--force", action="store_true", help="overwrite an earlier benchmark.json in --out")
+    bm.add_argument("--json", metavar="FILE", help="also write benchmark.json here")
+    bm.add_argument("--jobs", type=int, default=os.cpu_count() or 1, metavar="N",
+                    help="tasks run in parallel (default: number of CPUs)")  # fmt: skip
+    bm.set_defaults(func=cmd_benchmark, duration=None)
+
+
+def cmd_benchmark(args) -> int:
+    from wipmj.robot.plants import PLANTS
+    from wipmj.studies import benchmark
+
+    controllers = list(dict.fromkeys(args.controller or BENCHMARK_CONTROLLERS))
+    plants = list(dict.fromkeys(args.plant or PLANTS))
+    for spec in controllers:
+        _check_controller(spec)
+    _check_jobs(args.jobs)
+    if args.episodes < 1:
+        raise UsageError(f"--episodes {args.episodes}: expected an integer >= 1")
+    if args.seed < 0:
+        raise UsageError(f"--seed {args.seed}: expected an integer >= 0")
+    if args.rays < 4 or args.rays % 4:
+        raise UsageError(f"--rays {args.rays}: expected a multiple of 4 (>= 4), so that both axes are rays")
+    if args.steps < 1:
+        raise UsageError(f"--steps {args.steps}: expected an integer >= 1")
+    if (Path(args.out) / "benchmark.json").exists() and not args.force:
+        raise UsageError(
+            f"--out {args.out!r} already holds benchmark.json; pass --force to overwrite, or choose another"
+        )
+    out, json_path = _report_dir(args, "--force to overwrite, or choose another --out")
+    report = benchmark.run(controllers, plants, out, model=args.model, episodes=args.episodes, seed=args.seed,
+                           rays=args.rays, steps=args.steps, jobs=args.jobs, progress=not args.quiet)  # fmt: skip
+    if json_path:
+        write_json(json_path, report)
+    for plant in plants:
+        print(f"on {plant}:\n{benchmark.table(report, plant)}\n")
+    for r in report["rows"]:
+        if r["error"]:
+            print(f"wipmj benchmark: {r['controller']} cannot run on {r['plant']}: {r['error']}", file=sys.stderr)
+        elif r["roa_empty"]:
+            print(f"wipmj benchmark: {r['controller']} on {r['plant']}: no recoverable start (empty region)",
+                  file=sys.stderr)  # fmt: skip
+    print(f"report: {out / 'benchmark.md'}; table {out / 'benchmark.csv'}; figures in {out / 'figures'} "
+          f"({report['wall_s']:.0f} s)")  # fmt: skip
     return EXIT_OK
 
 

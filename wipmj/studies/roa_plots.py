@@ -24,8 +24,9 @@ def file_stem(controller: str) -> str:
 def plot_controller(report: dict, controller: str, path) -> None:
     """report: roa.run's, its "slices" {name: [state key, axis label, unit, half-width of the box]}."""
     tilt = report["box"]["tilt_deg"]
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4.9))
-    for ax, (slice_, (_, label, unit, second)) in zip(axes, report["slices"].items()):
+    n = len(report["slices"])
+    fig, axes = plt.subplots(1, n, figsize=(5.5 * n, 4.9), squeeze=False)
+    for ax, (slice_, (_, label, unit, second)) in zip(axes[0], report["slices"].items()):
         ax.plot([-tilt, tilt, tilt, -tilt, -tilt], [-second, -second, second, second, -second],
                 color="0.6", lw=0.8, ls="--")  # fmt: skip
         for r in report["regions"]:
@@ -49,6 +50,6 @@ def plot_controller(report: dict, controller: str, path) -> None:
         ax.set_title(f"(alpha0, {'alpha_dot0' if slice_ == 'rate' else 'v0'}), the rest 0 [{unit}]", fontsize=10)
     fig.suptitle(f"{controller}: the starts it recovers from, inside each plant's line (in brackets: share of the "
                  "search box, dashed)", fontsize=11)  # fmt: skip
-    fig.subplots_adjust(left=0.07, right=0.98, bottom=0.2, top=0.87, wspace=0.25)
+    fig.subplots_adjust(left=0.07 * 2 / n, right=0.98, bottom=0.2, top=0.87 if n > 1 else 0.84, wspace=0.25)
     save_figure(fig, path, dpi=110)
     plt.close(fig)

@@ -1,0 +1,87 @@
+"""wipmj benchmark: the robustness draws as the controller does not see them, the integrals by hand,
+and the command end to end."""
+
+import json
+import subprocess
+import sys
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from wipmj import catalog
+from wipmj.robot.model import extract_params, load_model
+from wipmj.studies import benchmark
+
+
+def test_integrals_by_hand():
+    t = np.arange(0, 2.0, 0.001)
+    n = len(t)
+    truth = np.zeros((n, 6))
+    truth[:, 2] = 0.1  # tilt 0.1 rad for 2 s: 0.02 rad^2 s
+    truth[:, 0] = 0.3  # heading 0.3 rad above a reference at 0: 0.18 rad^2 s
+    ep = SimpleNamespace(t=t, n=n, truth=truth, reference=np.zeros((n, 6)), tau_wheels=np.full((n, 2), 3.0))
+    got = benchmark._integrals(ep)
+    assert got == pytest.approx({"ise_tilt": 0.02, "ise_heading": 0.18, "energy": 2 * 9.0 * 2.0})
+
+
+def test_draws_are_the_same_for_everyone_and_within_their_stated_bounds():
+    draws = [benchmark.draw(0, i) for i in range(400)]
+    assert draws[7] == benchmark.draw(0, 7) and draws[7] != benchmark.draw(1, 7)
+    for key, lo, hi in [("mass_factor", 0.7, 1.3), ("com_factor", 0.7, 1.3), ("push_n", -100, 100),
+                        ("push_t_s", 2.0, 6.0)]:  # fmt: skip
+        values = np.array([d[key] for d in draws])
+        assert lo <= values.min() and values.max() <= hi
+        assert values.min() < lo + 0.05 * (hi - lo) and values.max() > hi - 0.05 * (hi - lo)  # the range is used
+    sc = benchmark.robust_scenario(draws[0])
+    assert sc.push["force_n"] == draws[0]["push_n"] and sc.duration_s == benchmark.ROBUST_DURATION_S
+
+
+def test_the_controller_is_built_from_the_nominal_model_and_the_plant_from_the_draw(monkeypatch):
+    """Parameter error means the controller does not know it: its parameters are the MJCF's, the
+    plant's are the draw's."""
+    seen = []
+    make = catalog.make_controller
+
+    def spy(name, p, overrides=None):
+        seen.append(p)
+        return make(name, p, overrides)
+
+    from wipmj.robot import plants
+
+    built = []
+
+    class PlantSpy(plants.AnalyticPlant):
+        def __init__(self, params, variant):
+            built.append(params)
+            super().__init__(params, variant)
+
+    monkeypatch.setattr(catalog, "make_controller", spy)
+    monkeypatch.setattr(plants, "AnalyticPlant", PlantSpy)
+    out = benchmark.robust_task({"controller": "lqr", "plant": "full", "model": None, "seed": 0, "draws": [0, 1]})
+    assert out["error"] is None and len(out["recovered"]) == 2
+    nominal = extract_params(load_model(None))
+    assert all(p.M == nominal.M and p.L == nominal.L for p in seen)
+    for i, p in enumerate(built):
+        d = benchmark.draw(0, i)
+        assert p.M == pytest.approx(nominal.M * d["mass_factor"]) and p.L == pytest.approx(nominal.L * d["com_factor"])
+
+
+def test_benchmark_command_end_to_end(tmp_path):
+    out = tmp_path / "bm"
+    cmd = [sys.executable, "-m", "wipmj", "benchmark", "--controller", "lqr", "--controller", "pid-cascade",
+           "--plant", "full", "--episodes", "3", "--rays", "4", "--steps", "1", "--out", str(out),
+           "--json", str(tmp_path / "b.json")]  # fmt: skip
+    done = subprocess.run(cmd, capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+    report = json.loads((tmp_path / "b.json").read_text())
+    assert [(r["controller"], r["plant"]) for r in report["rows"]] == [("lqr", "full"), ("pid-cascade", "full")]
+    assert all(r["robust_n"] == 3 and not r["error"] for r in report["rows"])
+    csv = (out / "benchmark.csv").read_text().splitlines()
+    assert csv[0].startswith("controller,plant,") and len(csv) == 3
+    assert (out / "benchmark.md").is_file() and (out / "figures" / "benchmark.png").is_file()
+    assert "| lqr |" in done.stdout and "| pid-cascade |" in done.stdout
+    again = subprocess.run(cmd, capture_output=True, text=True)
+    assert again.returncode == 2 and "--force" in again.stderr
+    bad = subprocess.run([*cmd[:4], "--episodes", "0", "--out", str(tmp_path / "x")], capture_output=True, text=True)
+    assert bad.returncode == 2 and "--episodes 0" in bad.stderr and len(bad.stderr.strip().splitlines()) == 1
