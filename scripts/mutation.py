@@ -43,6 +43,10 @@ MODULES = {
     "wipmj/studies/compare.py": ["test_metrics.py", "test_validate.py"],
     "wipmj/studies/validate.py": ["test_criteria.py", "test_validate.py", "test_metrics.py"],
     "wipmj/studies/roa.py": ["test_roa.py"],
+    "wipmj/studies/benchmark.py": ["test_benchmark.py"],
+    "controllers/mpc.py": ["test_zoo.py"],
+    "controllers/sliding_mode.py": ["test_zoo.py"],
+    "controllers/pid_cascade.py": ["test_zoo.py"],
     "wipmj/studies/sweep.py": ["test_sweep.py"],
     "wipmj/logs/protowire.py": ["test_protowire.py", "test_viewer_schemas.py", "test_logging.py"],
     "wipmj/logs/mcaplog.py": [

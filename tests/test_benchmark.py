@@ -85,3 +85,20 @@ def test_benchmark_command_end_to_end(tmp_path):
     assert again.returncode == 2 and "--force" in again.stderr
     bad = subprocess.run([*cmd[:4], "--episodes", "0", "--out", str(tmp_path / "x")], capture_output=True, text=True)
     assert bad.returncode == 2 and "--episodes 0" in bad.stderr and len(bad.stderr.strip().splitlines()) == 1
+
+
+def _refuses_paper(task):  # module level: the pool pickles it by name
+    if task["plant"] == "paper":
+        return {**task, "error": "ModelError: no linearisation for this plant"}
+    return benchmark.performance_task(task)
+
+
+def test_a_controller_that_cannot_run_on_a_plant_is_said_in_its_row(tmp_path, monkeypatch):
+    """The row of a plant the controller cannot run on carries the error, the others their figures,
+    and the table says so instead of printing numbers (the workers are forked: they see the patch)."""
+    monkeypatch.setitem(benchmark.KINDS, "performance", _refuses_paper)
+    report = benchmark.run(["lqr"], ["full", "paper"], tmp_path, episodes=1, rays=4, steps=1, jobs=1, progress=False)
+    rows = {r["plant"]: r for r in report["rows"]}
+    assert rows["paper"]["error"] == "ModelError: no linearisation for this plant" and rows["full"]["error"] is None
+    assert "cannot run: ModelError" in benchmark.table(report, "paper")
+    assert rows["full"]["robust_n"] == 1 and (tmp_path / "figures" / "benchmark.png").is_file()

@@ -42,9 +42,9 @@ def plot_benchmark(report: dict, path) -> None:
     a_tilt.set_title("region of attraction along the tilt axis", fontsize=10)
     for ax in (a_rob, a_tilt):
         ax.set_xticks(x, controllers, rotation=25, ha="right", fontsize=8)
-        ax.legend(fontsize=8)
         ax.grid(axis="y", color="0.9")
         ax.set_axisbelow(True)
-    fig.subplots_adjust(left=0.06, right=0.99, bottom=0.25, top=0.92, wspace=0.2)
+    fig.legend(*a_tilt.get_legend_handles_labels(), loc="upper center", ncol=len(plants), fontsize=9, frameon=False)
+    fig.subplots_adjust(left=0.06, right=0.99, bottom=0.22, top=0.86, wspace=0.2)
     save_figure(fig, path, dpi=110)
     plt.close(fig)
