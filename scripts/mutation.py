@@ -47,6 +47,7 @@ MODULES = {
     "controllers/mpc.py": ["test_zoo.py"],
     "controllers/sliding_mode.py": ["test_zoo.py"],
     "controllers/pid_cascade.py": ["test_zoo.py"],
+    "controllers/mrac.py": ["test_zoo.py"],
     "wipmj/studies/sweep.py": ["test_sweep.py"],
     "wipmj/logs/protowire.py": ["test_protowire.py", "test_viewer_schemas.py", "test_logging.py"],
     "wipmj/logs/mcaplog.py": [

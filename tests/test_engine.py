@@ -97,11 +97,11 @@ def test_every_scenario_is_the_same_on_both_engines(name):
         assert_close(own, compiled)
 
 
-# nudge is push with a smaller force: the same stages, nothing more to compare. sliding-mode is a
-# LawController like pid-cascade (whose path through the loop is the same, with a state), mpc a Python
-# controller (test_a_python_controller_runs_in_the_compiled_loop_as_in_the_python_one): both are in
-# the default run's every controller x plant comparison
-MATRIX_CONTROLLERS = [c for c in catalog.CONTROLLERS if c not in ("sliding-mode", "mpc")]
+# nudge is push with a smaller force: the same stages, nothing more to compare. sliding-mode and mrac
+# are LawControllers like pid-cascade (whose path through the loop is the same, with a state), mpc a
+# Python controller (test_a_python_controller_runs_in_the_compiled_loop_as_in_the_python_one): all
+# three are in the default run's every controller x plant comparison
+MATRIX_CONTROLLERS = [c for c in catalog.CONTROLLERS if c not in ("sliding-mode", "mrac", "mpc")]
 
 
 @pytest.mark.slow

@@ -104,3 +104,40 @@ def test_mpc_keeps_each_wheel_within_its_limit_where_lqr_saturates():
         out[name] = metrics.summarize(run_episode(plant, ctrl, sc, keep=0))
     assert out["lqr"]["saturation_fraction"] > 0.0
     assert out["mpc"]["saturation_fraction"] == 0.0 and out["mpc"]["status"] == "ok"
+
+
+def test_mracs_lyapunov_function_never_grows_on_a_linear_plant_with_a_stronger_motor():
+    """On x' = A x + lam b u with lam = 1.5 (the gains the LQR loop needs are k0 / lam), the law's
+    V = e'Pe + lam (k - k0/lam)' G^-1 (k - k0/lam) has V' = -e'e - 2 l e'Pe <= 0 (controllers/mrac.py):
+    integrated through the law's own x_dot, V never grows and the tilt goes to 0."""
+    from scipy.integrate import solve_ivp
+
+    from controllers.mrac import LEAD
+
+    A, B = catalog.linearise_forward_tilt(P)
+    ctrl = catalog.make_controller("mrac", P)
+    p = ctrl.law_parameters()
+    A_m, Pb, G, k0 = p[3:12].reshape(3, 3), p[12:15], p[15:18], p[18:21]
+    Pm = scipy.linalg.solve_continuous_lyapunov(A_m.T, -np.eye(3))
+    assert np.allclose(Pm @ B.ravel(), Pb)
+    lam = 1.5
+    k_star = k0 / lam
+
+    def f(_, y):
+        x, z = y[:3], y[3:]
+        z_dot = np.zeros(6)
+        state = np.array([0.0, 0.0, x[0], 0.0, x[2], x[1]])
+        _, u, _ = type(ctrl).law(p, z, z_dot, 0.0, state, np.zeros(9))
+        return np.concatenate([A @ x + lam * B.ravel() * u, z_dot])
+
+    y0 = np.concatenate([[0.17, 0.0, 0.05], ctrl.initial_state()])
+    sol = solve_ivp(f, (0, 8.0), y0, rtol=1e-10, atol=1e-12, dense_output=True, max_step=0.002)
+    t = np.linspace(0, 8.0, 4001)
+    y = sol.sol(t)
+    e = y[:3] - y[3:6]
+    dk = y[6:9] - k_star[:, None]
+    V = np.einsum("it,ij,jt->t", e, Pm, e) + lam * np.sum(dk * dk / G[:, None], axis=0)
+    assert np.all(np.diff(V) <= 1e-9 * V[0]), np.diff(V).max()
+    assert abs(y[0, -1]) < 1e-3 and LEAD > 0
+    lo, hi = np.minimum(k0 / 4, 4 * k0), np.maximum(k0 / 4, 4 * k0)
+    assert np.all((y[6:9] > lo[:, None]) & (y[6:9] < hi[:, None]))  # the projection never acted

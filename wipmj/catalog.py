@@ -8,6 +8,7 @@ import numpy as np
 
 from controllers import AdaptiveBackstepping, BacksteppingConfig, Lqr
 from controllers.mpc import Mpc
+from controllers.mrac import Mrac
 from controllers.pid_cascade import PidCascade
 from controllers.sliding_mode import SlidingMode
 from controllers.speed_loop import SpeedLoop
@@ -25,6 +26,7 @@ DESCRIPTIONS = {
     "lqr": "LQR on the linearised full model for tilt and speed, PD on heading",
     "sliding-mode": "sliding surfaces on tilt and heading, tanh boundary layer, the full model's equivalent control",
     "pid-cascade": "PI on speed setting the tilt, PID on tilt, PD on heading (the hobby robot's cascade)",
+    "mrac": "model-reference adaptive: LQR's loop as the reference model, adaptive tilt and speed gains, PD on heading",
     "mpc": "linear MPC: the LQR cost over 0.5 s with the wheels' torque limit as a constraint (DAQP), PD on heading",
 }
 # What each backstepping controller sets on top of BacksteppingConfig() (the paper's law).
@@ -77,6 +79,9 @@ def make_controller(name: str, p: WipParams, overrides: dict | None = None):
     if name == "pid-cascade":
         A, B = linearise_forward_tilt(p)
         return PidCascade(A, B, p.m11_upright, name=name)
+    if name == "mrac":
+        A, B = linearise_forward_tilt(p)
+        return Mrac(A, B, Lqr(A, B, p.m11_upright).K, p.m11_upright, name=name)
     if name == "mpc":
         A, B = linearise_forward_tilt(p)
         return Mpc(A, B, p.m11_upright, p.R, p.D, p.tau_max, name=name)

@@ -886,7 +886,7 @@ def cmd_roa(args) -> int:
     return EXIT_OK
 
 
-BENCHMARK_CONTROLLERS = ("backstepping", "backstepping-safe", "lqr", "sliding-mode", "pid-cascade", "mpc")
+BENCHMARK_CONTROLLERS = ("backstepping", "backstepping-safe", "lqr", "sliding-mode", "pid-cascade", "mrac", "mpc")
 
 
 def _add_benchmark(sub) -> None:
