@@ -81,6 +81,19 @@ def test_benchmark_command_end_to_end(tmp_path):
     assert csv[0].startswith("controller,plant,") and len(csv) == 3
     assert (out / "benchmark.md").is_file() and (out / "figures" / "benchmark.png").is_file()
     assert "| lqr |" in done.stdout and "| pid-cascade |" in done.stdout
+    # each row's performance is its own controller's: a fresh run of the paper scenario, built the usual way
+    from wipmj import assembly
+    from wipmj.loop import metrics
+    from wipmj.loop.runner import run_episode
+    from wipmj.studies.validate import load_scenario
+
+    for row in report["rows"]:
+        plant, ctrl = assembly.build("full", None, row["controller"], load_scenario("paper"))
+        m = metrics.summarize(run_episode(plant, ctrl, load_scenario("paper"), keep=0))
+        assert row["peak_torque_nm"] == pytest.approx(m["peak_wheel_torque_nm"], rel=1e-9)
+        assert f"| {row['peak_torque_nm']:.1f} |" in done.stdout
+    md = (out / "benchmark.md").read_text()
+    assert md.count("![summary](figures/benchmark.png)") == 1 and "![lqr](figures/roa_lqr.png)" in md
     again = subprocess.run(cmd, capture_output=True, text=True)
     assert again.returncode == 2 and "--force" in again.stderr
     bad = subprocess.run([*cmd[:4], "--episodes", "0", "--out", str(tmp_path / "x")], capture_output=True, text=True)
@@ -102,3 +115,12 @@ def test_a_controller_that_cannot_run_on_a_plant_is_said_in_its_row(tmp_path, mo
     assert rows["paper"]["error"] == "ModelError: no linearisation for this plant" and rows["full"]["error"] is None
     assert "cannot run: ModelError" in benchmark.table(report, "paper")
     assert rows["full"]["robust_n"] == 1 and (tmp_path / "figures" / "benchmark.png").is_file()
+
+
+def test_the_table_says_the_share_and_its_interval_in_percent():
+    row = {"controller": "c", "plant": "p", "error": None, "converged": True, "status": "ok", "t_converge_s": 1.5,
+           "ise_tilt": 0.01, "ise_heading": 0.02, "energy": 3.0, "peak_torque_nm": 4.0, "roa_largest_tilt_deg": 30.0,
+           "roa_area_share": 0.25, "roa_empty": False, "robust_share": 0.5, "robust_ci": [0.3, 0.7], "us_per_step": 2.0,
+           "qp_us": None}  # fmt: skip
+    line = benchmark.table({"rows": [row]}, "p").splitlines()[-1]
+    assert line == "| c | 1.50 | 0.01 | 0.02 | 3 | 4.0 | 30.0 | 25 % | 50 % [30, 70] | 2.0 |"

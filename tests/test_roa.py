@@ -29,6 +29,14 @@ def test_bisection_brackets_a_known_boundary():
     assert roa.bisect(lambda r: False, 1.0, 3) == (0.0, 0.125)
 
 
+def test_a_slices_second_coordinate_is_its_state_entry():
+    """zeta_dot = [omega, v, alpha_dot] (the paper's order): the rate slice sets alpha_dot, the speed slice v."""
+    base = roa.base_scenario()
+    rate, speed = roa.scenario_at(base, "rate", 12.0, 2.5), roa.scenario_at(base, "speed", -7.0, 1.5)
+    assert list(rate.zeta_dot0) == [0.0, 0.0, 2.5] and list(speed.zeta_dot0) == [0.0, 1.5, 0.0]
+    assert rate.zeta0[2] == pytest.approx(math.radians(12.0)) and speed.zeta0[2] == pytest.approx(math.radians(-7.0))
+
+
 def _rays(box, slice_, inside_of):
     n = 8
     return [
@@ -43,7 +51,7 @@ def test_region_area_and_largest_tilt_by_hand():
     # Every ray to the box's edge: the region is the box, 80 deg x 4 rad/s.
     whole = roa.region(_rays(box, "rate", roa.reach), box)
     assert whole["area"] == pytest.approx(80 * 4) and whole["area_share"] == pytest.approx(1.0)
-    assert whole["largest_tilt_from_rest_deg"] == pytest.approx(40.0)
+    assert whole["largest_tilt_from_rest_deg"] == pytest.approx(40.0) and whole["resolution_deg"] == 0.0
     # Every ray to the diamond |u| + |w| = 0.5 of the scaled box: half-diagonals 20 deg and 1.5 m/s, area 2 a b.
     diamond = roa.region(_rays(box, "speed", lambda phi: 0.5 / (abs(math.cos(phi)) + abs(math.sin(phi)))), box)
     assert diamond["area"] == pytest.approx(2 * 20 * 1.5)

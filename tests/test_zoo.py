@@ -32,16 +32,78 @@ def _wheels(tau1, tau2):
 @pytest.mark.parametrize("alpha, alpha_dot, v", [(0.2, 0.5, 0.3), (-0.7, -1.5, -1.0), (1.1, 2.0, 0.0)])
 def test_sliding_modes_tilt_acceleration_is_what_it_asks_for_on_the_full_model(alpha, alpha_dot, v):
     """On the full model without friction and armature (what its equivalent control assumes), the
-    tilt acceleration of its tau2 is u = alpha_d'' - lam e' - k tanh(sigma / phi) - eta sigma."""
+    tilt acceleration of its tau2 is u = alpha_d'' - lam e' - k tanh(sigma / phi) - eta sigma; its
+    heading torque is m11 (theta_d'' - lam_h e' - eta_h sigma_h - k_h tanh(sigma_h / phi_h)) + B D^2/(2R^2) omega
+    with the gains of its docstring (the example's)."""
     bare = dataclasses.replace(P, B=0.0, armature=0.0)
     ctrl = catalog.make_controller("sliding-mode", bare)
     lam, eta, k, phi = ctrl.law_parameters()[6:10]
-    state, ref = np.array([0.0, 0.0, alpha, 0.0, v, alpha_dot]), np.zeros(9)
-    tau1, tau2, _ = type(ctrl).law(ctrl.law_parameters(), np.zeros(0), np.zeros(0), 0.0, state, ref)
-    sigma = alpha_dot + lam * alpha
-    asked = -lam * alpha_dot - k * math.tanh(sigma / phi) - eta * sigma
+    w0 = math.sqrt(P.m23 * P.g / (P.m33 - P.m23**2 / P.m22))
+    assert (lam, eta, k, phi) == pytest.approx((0.5 * w0, w0, 0.2 * w0**2, 0.05))
+    ad = (0.05, 0.2, 0.3)  # alpha_d and its first two derivatives
+    state = np.array([0.0, 0.0, alpha, 0.0, v, alpha_dot])
+    ref = np.array([0.0, 0.0, 0.0, 0.0, *ad, 0.0, 0.0])
+    tau1, tau2, lyap = type(ctrl).law(ctrl.law_parameters(), np.zeros(0), np.zeros(0), 0.0, state, ref)
+    e, e1 = alpha - ad[0], alpha_dot - ad[1]
+    sigma = e1 + lam * e
+    asked = ad[2] - lam * e1 - k * math.tanh(sigma / phi) - eta * sigma
     acc = analytic.accel(bare, np.array([0.0, 0.0, alpha]), np.array([0.0, v, alpha_dot]), _wheels(tau1, tau2), "full")
     assert acc[2] == pytest.approx(asked, rel=1e-9, abs=1e-9)
+    assert lyap == pytest.approx(0.5 * sigma**2)  # the heading on its reference: sigma_h = 0
+    # the heading, with friction: theta 0.1 above theta_d = 0.3, omega 0.2 against theta_d' = 0.4, theta_d'' = 0.5
+    friction = catalog.make_controller("sliding-mode", P)
+    state = np.array([0.4, 0.0, 0.0, 0.2, 0.0, 0.0])
+    ref = np.array([0.3, 0.4, 0.5, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0])
+    tau1, _, _ = type(friction).law(friction.law_parameters(), np.zeros(0), np.zeros(0), 0.0, state, ref)
+    sig_h = (0.2 - 0.4) + 3.0 * 0.1
+    by_hand = (
+        P.m11_upright * (0.5 - 3.0 * (0.2 - 0.4) - 6.0 * sig_h - math.tanh(sig_h / 0.05))
+        + P.B * P.D**2 / (2 * P.R**2) * 0.2
+    )
+    assert tau1 == pytest.approx(by_hand, rel=1e-12)
+
+
+@pytest.mark.parametrize("name", ["sliding-mode", "pid-cascade", "mrac", "mpc"])
+def test_each_new_baseline_passes_the_paper_scenario_tilt_and_heading(name):
+    """Converged (|alpha| < 0.5 deg and |theta - theta_d| < 0.01 rad from at most 5 s on) on the full
+    plant, its state as long as its names."""
+    sc = assembly_scenario()
+    plant, ctrl = assembly.build("full", None, name, sc)
+    assert len(ctrl.initial_state()) == len(ctrl.state_names)
+    m = metrics.summarize(run_episode(plant, ctrl, sc, keep=0))
+    assert m["converged"] and m["rms_heading_err_rad_after_10s"] < 0.01, m
+
+
+def assembly_scenario():
+    from wipmj.studies.validate import load_scenario
+
+    return load_scenario("paper")
+
+
+def _pid_law(ctrl, alpha, alpha_dot, v, x0, x1):
+    x_dot = np.zeros(2)
+    state = np.array([0.0, 0.0, alpha, 0.0, v, alpha_dot])
+    _, tau2, _ = type(ctrl).law(ctrl.law_parameters(), np.array([x0, x1]), x_dot, 0.0, state, np.zeros(9))
+    return tau2, x_dot
+
+
+def test_pid_cascades_law_is_its_docstrings_and_its_speed_integral_stops_while_clipped():
+    ctrl = catalog.make_controller("pid-cascade", P)
+    m11, kp, ki, kd, kv, kiv, a_max, kph, kdh = ctrl.law_parameters()
+    from controllers.lqr import LqrConfig
+
+    assert (kph, kdh, a_max) == (LqrConfig().kp_heading, LqrConfig().kd_heading, 0.3)
+    # inside the clip: alpha_c = -(kv v + kiv x1)
+    tau2, x_dot = _pid_law(ctrl, 0.05, 0.3, 0.2, 0.01, 0.1)
+    alpha_c = -(kv * 0.2 + kiv * 0.1)
+    assert tau2 == pytest.approx(kp * (0.05 - alpha_c) + ki * 0.01 + kd * 0.3, rel=1e-12)
+    assert x_dot == pytest.approx([0.05 - alpha_c, 0.2])
+    # far too fast forward: the lean clipped at -0.3 rad and the speed integral held (anti-windup) ...
+    tau2, x_dot = _pid_law(ctrl, 0.0, 0.0, 5.0 / kv, 0.0, 0.0)
+    assert tau2 == pytest.approx(kp * 0.3) and x_dot == pytest.approx([0.3, 0.0])
+    # ... but free to wind down
+    _, x_dot = _pid_law(ctrl, 0.0, 0.0, -0.1, 0.0, 1.0 / kiv)
+    assert x_dot[1] == pytest.approx(-0.1)
 
 
 def test_pid_cascades_gain_rule_places_the_inner_poles_and_keeps_the_whole_loop_stable():
@@ -92,6 +154,28 @@ def test_mpc_is_the_discrete_lqr_while_no_limit_binds_and_the_cost_minimum_when_
     u, flag = mpc.move(big, limit)
     assert flag == 1 and abs(-K @ big) > limit
     assert u == pytest.approx(best.x[0], abs=1e-3 * limit)
+
+
+def test_mpcs_bound_leaves_each_wheel_its_share_after_the_heading_and_it_solves_every_10_ms():
+    """With a heading error that takes part of each wheel's torque, the forward move is cut so the
+    more loaded wheel sits exactly at its limit (mixer.to_wheels, its own formula); the QP runs at
+    t = 0, 0.01, ... and again from t = 0 in a new episode."""
+    from controllers.reference import Reference
+    from wipmj.robot.mixer import to_wheels
+
+    _, _, mpc = _mpc()
+    ref = Reference(theta=(0.0, 0.0, 0.0, 0.0), alpha=(0.0, 0.0, 0.0, 0.0), v_d=0.0)
+    out = mpc.output(0.0, np.array([0.3, 0.0, 0.4]), np.array([0.5, 0.0, 1.0]), ref, np.zeros(0))
+    tau_l, tau_r = to_wheels(P.R, P.D, *out.tau)
+    assert max(abs(tau_l), abs(tau_r)) == pytest.approx(P.tau_max, rel=1e-9)
+    assert abs(out.tau[0]) > 0 and abs(out.tau[1]) > 0
+    mpc.initial_state()
+    mpc.solve_s.clear()
+    for k in range(100):  # 0.1 s at 1 kHz
+        mpc.output(k * 1e-3, np.zeros(3), np.zeros(3), ref, np.zeros(0))
+    assert len(mpc.solve_s) == 10
+    mpc.output(0.0, np.zeros(3), np.zeros(3), ref, np.zeros(0))  # a new episode, without initial_state
+    assert len(mpc.solve_s) == 11
 
 
 def test_mpc_keeps_each_wheel_within_its_limit_where_lqr_saturates():
