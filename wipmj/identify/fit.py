@@ -326,7 +326,7 @@ def fit(
     spec: mujoco.MjSpec,
     params: sysid.ParameterDict,
     windows: Windows,
-    max_evals: int = 100,
+    max_evals: int = 400,  # per solve; a refit after a parameter is dropped took 184 (the blind test's)
     threads: int | None = None,
     progress=None,
 ) -> tuple[Estimate, Residual]:
