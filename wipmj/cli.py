@@ -801,8 +801,54 @@ def _add_bench(sub) -> None:
     be.set_defaults(func=cmd_bench)
 
 
-def _add_roa(sub) -> None:
+def _comparison_options(parser, controllers: tuple[str, ...], rays: int, steps: int, out: str, report: str,
+                        unit: str) -> None:  # fmt: skip
+    """The options roa and benchmark share: which controllers on which plants of which robot, the
+    region of attraction's rays, and where the report goes."""
     from wipmj.robot.plants import PLANTS
+
+    parser.add_argument(
+        "--controller", action="append", metavar="NAME",
+        help=f"a controller (repeatable; default {', '.join(controllers)}): a built-in name or FILE.py:NAME",
+    )  # fmt: skip
+    parser.add_argument(
+        "--plant", action="append", choices=PLANTS, metavar="PLANT",
+        help=f"a plant (repeatable; default all: {', '.join(PLANTS)})",
+    )  # fmt: skip
+    _model_option(parser)
+    parser.add_argument("--rays", type=int, default=rays, metavar="N",
+                        help=f"region of attraction: rays per slice, a multiple of 4 (default {rays})")  # fmt: skip
+    parser.add_argument("--steps", type=int, default=steps, metavar="K",
+                        help=f"region of attraction: bisection steps per ray (default {steps})")  # fmt: skip
+    parser.add_argument("--out", default=out, metavar="DIR", help=f"output directory (default {out})")
+    parser.add_argument("--force", action="store_true", help=f"overwrite an earlier {report} in --out")
+    parser.add_argument("--json", metavar="FILE", help=f"also write {report} here")
+    parser.add_argument("--jobs", type=int, default=os.cpu_count() or 1, metavar="N",
+                        help=f"{unit} run in parallel (default: number of CPUs)")  # fmt: skip
+    parser.set_defaults(duration=None, comparison_defaults=controllers, comparison_report=report)
+
+
+def _comparison_args(args) -> tuple[list[str], list[str], Path, Path | None]:
+    """(controllers, plants, out, --json path) of roa or benchmark, each checked before any work."""
+    from wipmj.robot.plants import PLANTS
+
+    controllers = list(dict.fromkeys(args.controller or args.comparison_defaults))
+    plants = list(dict.fromkeys(args.plant or PLANTS))
+    for spec in controllers:
+        _check_controller(spec)
+    _check_jobs(args.jobs)
+    if args.rays < 4 or args.rays % 4:
+        raise UsageError(f"--rays {args.rays}: expected a multiple of 4 (>= 4), so that both axes are rays")
+    if args.steps < 1:
+        raise UsageError(f"--steps {args.steps}: expected an integer >= 1")
+    report = args.comparison_report
+    if (Path(args.out) / report).exists() and not args.force:
+        raise UsageError(f"--out {args.out!r} already holds {report}; pass --force to overwrite, or another --out")
+    out, json_path = _report_dir(args, "--force to overwrite, or choose another --out")
+    return controllers, plants, out, json_path
+
+
+def _add_roa(sub) -> None:
     from wipmj.studies import roa
 
     box = roa.Box()
@@ -821,55 +867,25 @@ def _add_roa(sub) -> None:
         epilog="Exit codes: 0 done (an empty region is a result, said in the table), 2 usage or input error.\n"
         "example: wipmj roa --controller backstepping --controller lqr --out roa-out",
     )
-    ro.add_argument(
-        "--controller", action="append", metavar="NAME",
-        help="a controller (repeatable; default backstepping and lqr): a built-in name or FILE.py:NAME",
-    )  # fmt: skip
-    ro.add_argument(
-        "--plant", action="append", choices=PLANTS, metavar="PLANT",
-        help=f"a plant (repeatable; default all: {', '.join(PLANTS)})",
-    )  # fmt: skip
-    _model_option(ro)
-    ro.add_argument("--rays", type=int, default=16, metavar="N", help="rays per slice, a multiple of 4 (default 16)")
-    ro.add_argument("--steps", type=int, default=7, metavar="K", help="bisection steps per ray (default 7)")
+    _comparison_options(ro, ("backstepping", "lqr"), 16, 7, "roa-out", "roa.json", "rays")
     ro.add_argument("--tilt-max", type=float, default=box.tilt_deg, metavar="DEG",
                     help=f"search box |alpha0| [deg] (default {box.tilt_deg:g}; < {roa.FALL_LIMIT_DEG:g})")  # fmt: skip
     ro.add_argument("--rate-max", type=float, default=box.rate_rad_s, metavar="RAD_S",
                     help=f"search box |alpha_dot0| [rad/s] (default {box.rate_rad_s:g})")  # fmt: skip
     ro.add_argument("--speed-max", type=float, default=box.speed_m_s, metavar="M_S",
                     help=f"search box |v0| [m/s] (default {box.speed_m_s:g})")  # fmt: skip
-    ro.add_argument("--out", default="roa-out", metavar="DIR", help="output directory (default roa-out)")
-    ro.add_argument("--force", action="store_true", help="overwrite an earlier roa.json in --out")
-    ro.add_argument("--json", metavar="FILE", help="also write roa.json here")
-    ro.add_argument("--jobs", type=int, default=os.cpu_count() or 1, metavar="N",
-                    help="rays run in parallel (default: number of CPUs)")  # fmt: skip
-    ro.set_defaults(func=cmd_roa, duration=None)
+    ro.set_defaults(func=cmd_roa)
 
 
 def cmd_roa(args) -> int:
-    from wipmj.robot.plants import PLANTS
     from wipmj.studies import roa
 
-    controllers = list(dict.fromkeys(args.controller or ["backstepping", "lqr"]))
-    plants = list(dict.fromkeys(args.plant or PLANTS))
-    for spec in controllers:
-        _check_controller(spec)
-    _check_jobs(args.jobs)
-    if args.rays < 4 or args.rays % 4:
-        raise UsageError(f"--rays {args.rays}: expected a multiple of 4 (>= 4), so that both axes are rays")
-    if args.steps < 1:
-        raise UsageError(f"--steps {args.steps}: expected an integer >= 1")
     _check_positive(args.rate_max, "--rate-max", "a tilt rate in rad/s > 0")
     _check_positive(args.speed_max, "--speed-max", "a speed in m/s > 0")
     if not (math.isfinite(args.tilt_max) and 0 < args.tilt_max < roa.FALL_LIMIT_DEG):
-        raise UsageError(
-            f"--tilt-max {args.tilt_max}: expected degrees > 0 and < {roa.FALL_LIMIT_DEG:g} (the fall limit)"
-        )
-    if (Path(args.out) / "roa.json").exists() and not args.force:
-        raise UsageError(
-            f"--out {args.out!r} already holds roa.json; pass --force to overwrite, or choose another --out"
-        )
-    out, json_path = _report_dir(args, "--force to overwrite, or choose another --out")
+        limit = roa.FALL_LIMIT_DEG
+        raise UsageError(f"--tilt-max {args.tilt_max}: expected degrees > 0 and < {limit:g} (the fall limit)")
+    controllers, plants, out, json_path = _comparison_args(args)
     box = roa.Box(args.tilt_max, args.rate_max, args.speed_max)
     report = roa.run(controllers, plants, out, box=box, rays=args.rays, steps=args.steps, model=args.model,
                      jobs=args.jobs, progress=not args.quiet)  # fmt: skip
@@ -890,8 +906,6 @@ BENCHMARK_CONTROLLERS = ("backstepping", "backstepping-safe", "lqr", "sliding-mo
 
 
 def _add_benchmark(sub) -> None:
-    from wipmj.robot.plants import PLANTS
-
     bm = sub.add_parser(
         "benchmark",
         help="controllers side by side: performance, region of attraction, robustness, compute (per plant)",
@@ -909,49 +923,20 @@ def _add_benchmark(sub) -> None:
         "input error.\nexample: wipmj benchmark --out benchmark-out\n"
         "example: wipmj benchmark --controller lqr --controller examples/pd_compiled.py:PdCompiled --robot nxtway-gs",
     )
-    bm.add_argument(
-        "--controller", action="append", metavar="NAME",
-        help=f"a controller (repeatable; default {', '.join(BENCHMARK_CONTROLLERS)}): a built-in or FILE.py:NAME",
-    )  # fmt: skip
-    bm.add_argument(
-        "--plant", action="append", choices=PLANTS, metavar="PLANT",
-        help=f"a plant (repeatable; default all: {', '.join(PLANTS)})",
-    )  # fmt: skip
-    _model_option(bm)
+    _comparison_options(bm, BENCHMARK_CONTROLLERS, 16, 6, "benchmark-out", "benchmark.json", "tasks")
     bm.add_argument("--episodes", type=int, default=100, metavar="N", help="robustness draws per plant (default 100)")
     bm.add_argument("--seed", type=int, default=0, metavar="S", help="seed of the robustness draws (default 0)")
-    bm.add_argument("--rays", type=int, default=16, metavar="N", help="ROA rays, a multiple of 4 (default 16)")
-    bm.add_argument("--steps", type=int, default=6, metavar="K", help="ROA bisection steps per ray (default 6)")
-    bm.add_argument("--out", default="benchmark-out", metavar="DIR", help="output directory (default benchmark-out)")
-    bm.add_argument("--force", action="store_true", help="overwrite an earlier benchmark.json in --out")
-    bm.add_argument("--json", metavar="FILE", help="also write benchmark.json here")
-    bm.add_argument("--jobs", type=int, default=os.cpu_count() or 1, metavar="N",
-                    help="tasks run in parallel (default: number of CPUs)")  # fmt: skip
-    bm.set_defaults(func=cmd_benchmark, duration=None)
+    bm.set_defaults(func=cmd_benchmark)
 
 
 def cmd_benchmark(args) -> int:
-    from wipmj.robot.plants import PLANTS
     from wipmj.studies import benchmark
 
-    controllers = list(dict.fromkeys(args.controller or BENCHMARK_CONTROLLERS))
-    plants = list(dict.fromkeys(args.plant or PLANTS))
-    for spec in controllers:
-        _check_controller(spec)
-    _check_jobs(args.jobs)
     if args.episodes < 1:
         raise UsageError(f"--episodes {args.episodes}: expected an integer >= 1")
     if args.seed < 0:
         raise UsageError(f"--seed {args.seed}: expected an integer >= 0")
-    if args.rays < 4 or args.rays % 4:
-        raise UsageError(f"--rays {args.rays}: expected a multiple of 4 (>= 4), so that both axes are rays")
-    if args.steps < 1:
-        raise UsageError(f"--steps {args.steps}: expected an integer >= 1")
-    if (Path(args.out) / "benchmark.json").exists() and not args.force:
-        raise UsageError(
-            f"--out {args.out!r} already holds benchmark.json; pass --force to overwrite, or choose another"
-        )
-    out, json_path = _report_dir(args, "--force to overwrite, or choose another --out")
+    controllers, plants, out, json_path = _comparison_args(args)
     report = benchmark.run(controllers, plants, out, model=args.model, episodes=args.episodes, seed=args.seed,
                            rays=args.rays, steps=args.steps, jobs=args.jobs, progress=not args.quiet)  # fmt: skip
     if json_path:
