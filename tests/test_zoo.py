@@ -225,3 +225,32 @@ def test_mracs_lyapunov_function_never_grows_on_a_linear_plant_with_a_stronger_m
     assert abs(y[0, -1]) < 1e-3 and LEAD > 0
     lo, hi = np.minimum(k0 / 4, 4 * k0), np.maximum(k0 / 4, 4 * k0)
     assert np.all((y[6:9] > lo[:, None]) & (y[6:9] < hi[:, None]))  # the projection never acted
+
+
+def test_mracs_adaptation_gains_follow_its_rule_and_its_projection_holds_each_gain_in_its_band():
+    from controllers.mrac import BOUND_FACTOR
+
+    ctrl = catalog.make_controller("mrac", P)
+    p = ctrl.law_parameters()
+    G, k0 = p[15:18], p[18:21]
+    A, B = catalog.linearise_forward_tilt(P)
+    from controllers import Lqr
+
+    assert k0 == pytest.approx(-Lqr(A, B, P.m11_upright).K)
+    assert G == pytest.approx(50.0 * np.abs(k0) / np.square([0.1, 0.5, 0.5]))
+    state = np.array([0.0, 0.0, 0.1, 0.0, 0.2, -0.3])  # alpha, v, alpha_dot away from the reference model's 0
+
+    def rates(k):
+        x_dot = np.zeros(6)
+        type(ctrl).law(p, np.r_[np.zeros(3), k], x_dot, 0.0, state, np.zeros(9))
+        return x_dot[3:]
+
+    free = rates(k0)
+    assert np.all(free != 0)
+    lo, hi = np.minimum(k0 / BOUND_FACTOR, k0 * BOUND_FACTOR), np.maximum(k0 / BOUND_FACTOR, k0 * BOUND_FACTOR)
+    at_hi, at_lo = rates(hi), rates(lo)
+    for i in range(3):  # at a bound, the component that would leave stops; the one that returns goes on
+        # (the rate -G x (e'Pb) does not depend on k: with x_m = 0, e = x)
+        assert at_hi[i] == (0.0 if free[i] > 0 else free[i])
+        assert at_lo[i] == (0.0 if free[i] < 0 else free[i])
+    assert any(free > 0) and any(free < 0)  # both cases are met
