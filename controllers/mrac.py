@@ -32,16 +32,17 @@ LEAD = 10.0  # l [1/s]
 def mrac_law(p, x, x_dot, t, state, ref):
     """p = (m11, kp_h, kd_h, A_m (9, row-major), P b (3), G (3), k0 (3), l); x = (x_m (3), k (3))."""
     m11, kph, kdh = p[0], p[1], p[2]
-    xs0, xs1, xs2 = state[2] - ref[4], state[5] - ref[5], state[4] - ref[8]
+    xs = (state[2] - ref[4], state[5] - ref[5], state[4] - ref[8])
+    xs0, xs1, xs2 = xs
     e0, e1, e2 = xs0 - x[0], xs1 - x[1], xs2 - x[2]
     u = x[3] * xs0 + x[4] * xs1 + x[5] * xs2
     lead = p[21]
     for i in range(3):
-        x_dot[i] = p[3 + 3 * i] * x[0] + p[4 + 3 * i] * x[1] + p[5 + 3 * i] * x[2] + lead * ((xs0, xs1, xs2)[i] - x[i])
+        x_dot[i] = p[3 + 3 * i] * x[0] + p[4 + 3 * i] * x[1] + p[5 + 3 * i] * x[2] + lead * (xs[i] - x[i])
     s = e0 * p[12] + e1 * p[13] + e2 * p[14]
     for i in range(3):
         k0 = p[18 + i]
-        rate = -p[15 + i] * (xs0, xs1, xs2)[i] * s
+        rate = -p[15 + i] * xs[i] * s
         lo, hi = min(k0 / BOUND_FACTOR, k0 * BOUND_FACTOR), max(k0 / BOUND_FACTOR, k0 * BOUND_FACTOR)
         k = x[3 + i]
         x_dot[3 + i] = 0.0 if (k <= lo and rate < 0) or (k >= hi and rate > 0) else rate

@@ -21,6 +21,7 @@ from wipmj.loop.runner import run_episode
 from wipmj.robot import analytic
 from wipmj.robot.model import extract_params, load_model
 from wipmj.studies import roa
+from wipmj.studies.validate import load_scenario
 
 P = extract_params(load_model(None))
 
@@ -67,17 +68,11 @@ def test_sliding_modes_tilt_acceleration_is_what_it_asks_for_on_the_full_model(a
 def test_each_new_baseline_passes_the_paper_scenario_tilt_and_heading(name):
     """Converged (|alpha| < 0.5 deg and |theta - theta_d| < 0.01 rad from at most 5 s on) on the full
     plant, its state as long as its names."""
-    sc = assembly_scenario()
+    sc = load_scenario("paper")
     plant, ctrl = assembly.build("full", None, name, sc)
     assert len(ctrl.initial_state()) == len(ctrl.state_names)
     m = metrics.summarize(run_episode(plant, ctrl, sc, keep=0))
     assert m["converged"] and m["rms_heading_err_rad_after_10s"] < 0.01, m
-
-
-def assembly_scenario():
-    from wipmj.studies.validate import load_scenario
-
-    return load_scenario("paper")
 
 
 def _pid_law(ctrl, alpha, alpha_dot, v, x0, x1):

@@ -40,12 +40,12 @@ def draw(seed: int, i: int) -> dict:
     }
 
 
-def robust_scenario(d: dict):
-    """The paper scenario for ROBUST_DURATION_S with draw d's push."""
+def robust_scenario(d: dict, paper_text: str | None = None):
+    """The paper scenario (its TOML text, read if not given) for ROBUST_DURATION_S with draw d's push."""
     from wipmj import scenario
     from wipmj.studies.validate import builtin_path
 
-    text = builtin_path("paper").read_text()
+    text = builtin_path("paper").read_text() if paper_text is None else paper_text
     text += f"\n[push]\nt_s = {d['push_t_s']!r}\nduration_s = {PUSH_S!r}\nforce_n = {d['push_n']!r}\n"
     return scenario.replace_duration(scenario.parse(text, "paper+push"), ROBUST_DURATION_S)
 
@@ -96,14 +96,16 @@ def robust_task(task: dict) -> dict:
     from wipmj.loop.runner import run_episode
     from wipmj.robot import model, plants
     from wipmj.studies import roa
+    from wipmj.studies.validate import builtin_path
 
     try:
         base = model.load_model(task["model"])
         nominal = model.extract_params(base)
+        paper_text = builtin_path("paper").read_text()
         flags = []
         for i in task["draws"]:
             d = draw(task["seed"], i)
-            sc = robust_scenario(d)
+            sc = robust_scenario(d, paper_text)
             m = batch.variant_model(base, batch.Variant(d["mass_factor"], d["com_factor"]), None)
             plant = plants.MujocoPlant(m) if task["plant"] == "mujoco" else plants.AnalyticPlant(
                 model.extract_params(m), task["plant"])  # fmt: skip
@@ -191,18 +193,9 @@ def run(controllers, plants, out, *, model=None, episodes: int = 100, seed: int 
                        "duration_s": ROBUST_DURATION_S},
         "wall_s": time.perf_counter() - t0, "rows": rows,
     }  # fmt: skip
-    figures = out / "figures"
-    figures.mkdir(parents=True, exist_ok=True)
-    roa_report = {
-        "box": report["box"], "regions": list(regions.values()),
-        "slices": {"rate": [*roa.SLICES["rate"], box.rate_rad_s]},
-    }  # fmt: skip
-    report["figures"] = {"summary": "figures/benchmark.png"}
-    for c in controllers:
-        name = f"roa_{roa_plots.file_stem(c)}.png"
-        roa_plots.plot_controller(roa_report, c, figures / name)
-        report["figures"][c] = f"figures/{name}"
-    benchmark_plots.plot_benchmark(report, figures / "benchmark.png")
+    roa_report = {"box": report["box"], "regions": list(regions.values()), "slices": roa.slice_axes(box, ["rate"])}
+    report["figures"] = {"summary": "figures/benchmark.png", **roa_plots.plot_each(roa_report, controllers, out)}
+    benchmark_plots.plot_benchmark(report, out / report["figures"]["summary"])
     write_json(out / "benchmark.json", report)
     write_text(out / "benchmark.csv", csv_text(report))
     write_text(out / "benchmark.md", markdown(report))

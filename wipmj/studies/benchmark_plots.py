@@ -10,8 +10,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from wipmj.output import save_figure  # noqa: E402
-
-COLORS = {"mujoco": "C0", "full": "C1", "paper": "C2"}
+from wipmj.studies.roa_plots import STYLE  # noqa: E402  (each plant's colour, as in the ROA figures)
 
 
 def plot_benchmark(report: dict, path) -> None:
@@ -30,7 +29,7 @@ def plot_benchmark(report: dict, path) -> None:
             hi.append(100 * (r["robust_ci"][1] - r["robust_share"]) if ok else 0)
             tilt.append(r["roa_largest_tilt_deg"] if ok and r["roa_largest_tilt_deg"] is not None else np.nan)
         pos = x - 0.4 + width * (j + 0.5)
-        color = COLORS.get(plant, f"C{j}")
+        color = STYLE[plant][0] if plant in STYLE else f"C{j}"
         a_rob.bar(pos, share, width, yerr=[lo, hi], capsize=2, color=color, label=plant)
         a_tilt.bar(pos, tilt, width, color=color, label=plant)
     rb = report["robustness"]

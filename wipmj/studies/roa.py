@@ -69,6 +69,11 @@ def start(box: Box, slice_: str, phi: float, r: float) -> tuple[float, float]:
     return r * math.cos(phi) * box.tilt_deg, r * math.sin(phi) * box.second(slice_)
 
 
+def slice_axes(box: Box, names=tuple(SLICES)) -> dict:
+    """{slice: [state key, axis label, unit, the box's half-width]}, what roa_plots draws."""
+    return {name: [*SLICES[name], box.second(name)] for name in names}
+
+
 def base_scenario() -> scenarios.Scenario:
     return scenarios.parse(BASE, "roa")
 
@@ -236,7 +241,7 @@ def run(controllers, plants, out, *, box: Box = Box(), rays: int = 16, steps: in
         "controllers": list(controllers),
         "plants": list(plants),
         "box": dataclasses.asdict(box),
-        "slices": {name: [*what, box.second(name)] for name, what in SLICES.items()},
+        "slices": slice_axes(box),
         "rays": rays,
         "steps": steps,
         "duration_s": DURATION_S,
@@ -245,13 +250,7 @@ def run(controllers, plants, out, *, box: Box = Box(), rays: int = 16, steps: in
         "wall_s": time.perf_counter() - t0,
         "regions": regions(results, box),
     }
-    figures = out / "figures"
-    figures.mkdir(parents=True, exist_ok=True)
-    report["figures"] = {}
-    for controller in controllers:
-        name = f"roa_{roa_plots.file_stem(controller)}.png"
-        roa_plots.plot_controller(report, controller, figures / name)
-        report["figures"][controller] = f"figures/{name}"
+    report["figures"] = roa_plots.plot_each(report, controllers, out)
     write_json(out / "roa.json", report)
     write_text(out / "roa.md", markdown(report))
     return report

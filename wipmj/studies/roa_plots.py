@@ -21,6 +21,15 @@ def file_stem(controller: str) -> str:
     return re.sub(r"[^A-Za-z0-9_.-]+", "_", controller).strip("_")
 
 
+def plot_each(report: dict, controllers, out) -> dict[str, str]:
+    """One figure per controller in out/figures; {controller: its path relative to out}."""
+    (out / "figures").mkdir(parents=True, exist_ok=True)
+    paths = {c: f"figures/roa_{file_stem(c)}.png" for c in controllers}
+    for c, path in paths.items():
+        plot_controller(report, c, out / path)
+    return paths
+
+
 def plot_controller(report: dict, controller: str, path) -> None:
     """report: roa.run's, its "slices" {name: [state key, axis label, unit, half-width of the box]}."""
     tilt = report["box"]["tilt_deg"]
