@@ -368,3 +368,27 @@ def test_a_log_cut_between_records_is_incomplete_and_a_whole_one_has_the_summary
     assert not log.complete and log.counts["/truth"] == ep.n
     whole = mcaplog.read_log(path)
     assert whole.complete and whole.summary["t_converge_s"] == metrics.summarize(ep)["t_converge_s"]
+
+
+def chunk_log_times(path) -> list[list[int]]:
+    """The log times of each chunk's messages in the order the file holds them (mcap's own reader,
+    reading the file front to back as a reader without the index does)."""
+    from mcap.records import Chunk, Message
+    from mcap.stream_reader import StreamReader, breakup_chunk
+
+    with open(path, "rb") as f:
+        chunks = [r for r in StreamReader(f, emit_chunks=True).records if isinstance(r, Chunk)]
+    return [[m.log_time for m in breakup_chunk(c) if isinstance(m, Message)] for c in chunks]
+
+
+@pytest.mark.parametrize("log_rate", [None, 100.0])
+def test_every_chunk_holds_its_messages_in_log_time_order(tmp_path, log_rate):
+    path = tmp_path / "order.mcap"
+    argv = ["run", "paper", "--duration", "0.6", "--mcap", str(path), "--quiet"]
+    main(argv + (["--log-rate", str(log_rate)] if log_rate else []))  # 1: too short for the paper's checks
+    chunks = [c for c in chunk_log_times(path) if c]
+    assert len(chunks) >= (1 if log_rate else 2)  # 250 logged steps end a chunk: at 100 Hz, 0.6 s is one
+    for times in chunks:
+        assert times == sorted(times)
+    every = [t for c in chunks for t in c]
+    assert len(set(every)) > len(every) // 10  # many distinct times: the check is not vacuous

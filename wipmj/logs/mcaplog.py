@@ -363,9 +363,12 @@ class FoxgloveSink:
                     self._thread_error = exc
 
     def _write(self, values: np.ndarray, stamps: list[int]) -> None:
-        for topic, msgs in self._encoder.encode(values).items():
-            log = self._channels[topic].base.log  # the native call under Channel.log (bytes only: half the cost)
-            for msg, stamp in zip(msgs, stamps):
+        encoded = self._encoder.encode(values)
+        # the native call under Channel.log (bytes only: half the cost), row by row across the
+        # channels: a chunk holds its messages in log-time order, as a reader in file order wants them
+        logs = [self._channels[topic].base.log for topic in encoded]
+        for stamp, row in zip(stamps, zip(*encoded.values())):
+            for log, msg in zip(logs, row):
                 log(msg, stamp, None)
         self._unflushed += len(stamps)
         if self._writer is not None and self._unflushed >= CHUNK_ROWS:
