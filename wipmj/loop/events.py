@@ -137,10 +137,11 @@ LOG_LEVELS = {"info": 2, "warning": 3, "error": 4}
 LOG_NAME = "wipmj/"
 
 
-def from_log(message: dict) -> Event:
-    """An Event back from a decoded /events message (a replay shows what the live run showed)."""
+def from_log(message: dict, start_ns: int = 0) -> Event:
+    """An Event back from a decoded /events message (a replay shows what the live run showed);
+    start_ns: the log's wall-clock start (log metadata start_time_ns), 0 for simulated time."""
     stamp = message.get("timestamp") or {}
-    t = int(stamp.get("sec", 0)) + int(stamp.get("nsec", 0)) * 1e-9
+    t = (int(stamp.get("sec", 0)) * 1_000_000_000 + int(stamp.get("nsec", 0)) - start_ns) * 1e-9
     level = {v: k for k, v in LOG_LEVELS.items()}.get(int(message.get("level", 2)), "info")
     kind = str(message.get("name", "")).removeprefix(LOG_NAME)
     return Event(t, kind, str(message.get("message", "")), level=level)
