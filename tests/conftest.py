@@ -59,7 +59,9 @@ def variant_xml(
     """)
 
 
-def recorded_episode(path, plant_name="mujoco", duration=2.0, log_rate=None, scenario_name="paper"):
+def recorded_episode(
+    path, plant_name="mujoco", duration=2.0, log_rate=None, scenario_name="paper", controller="backstepping"
+):
     """Run a paper-scenario episode recorded to MCAP at path; returns the Episode."""
     from wipmj import catalog, scenario
     from wipmj.assembly import episode_sinks
@@ -69,7 +71,7 @@ def recorded_episode(path, plant_name="mujoco", duration=2.0, log_rate=None, sce
 
     sc = scenario.replace_duration(scenario.load(scenario_name), duration)
     plant = plants.make_plant(plant_name, None, sc)
-    ctrl = catalog.make_controller("backstepping", plant.params, sc.controller)
+    ctrl = catalog.make_controller(controller, plant.params, sc.controller)
     sinks = episode_sinks(None, plant, ctrl, sc, mcap_path=path, log_rate=log_rate)
     ep = run_episode(plant, ctrl, sc, sinks=sinks)
     for s in sinks:

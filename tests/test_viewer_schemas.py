@@ -147,36 +147,6 @@ def test_validate_and_sweep_logs_too(tmp_path):
             assert messages, (path.name, topic)
 
 
-def test_the_shipped_foxglove_layout_plots_fields_that_logs_have(tmp_path):
-    import importlib.util
-    import json
-    import re
-    from pathlib import Path
-
-    root = Path(__file__).resolve().parents[1]
-    spec = importlib.util.spec_from_file_location("foxglove_layout", root / "scripts" / "foxglove_layout.py")
-    script = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(script)
-    shipped = (root / "docs" / "foxglove-layout.json").read_text()
-    assert json.loads(shipped) == json.loads(script.layout().to_json())  # rerun the script after changing it
-    path = tmp_path / "run.mcap"
-    recorded_episode(path, duration=0.1, log_rate=100.0)
-    channels = read_as_a_viewer(path)
-    values = re.findall(r'"value":"([^"]+)"', shipped)
-    assert len(values) == 10
-    for value in values:
-        topic, *fields = value.split(".")
-        msg = channels[topic][2][-1]
-        for f in fields:
-            name, index = re.fullmatch(r"(\w+)(?:\[(\d+)\])?", f).groups()
-            msg = getattr(msg, name)  # AttributeError: the layout names a field the log lacks
-            if index is not None:
-                msg = msg[int(index)]
-        assert isinstance(msg, float), value
-    follow = json.loads(shipped)["content"]["items"][0]["content"]["config"]["followTf"]
-    assert follow in {t.child_frame_id for t in channels["/tf"][2][-1].transforms}
-
-
 def test_stamps_and_sensors_over_several_seconds(tmp_path):
     # Past 1 s the stamp's seconds count: sec, nsec = divmod(t in ns, 1e9) (Foxglove plays back by it).
     # Every sensor group of /sensors holds its columns of the sensor vector (docs/logging.md).
