@@ -52,10 +52,12 @@ def build(
 
 
 def episode_sinks(
-    model_path, plant, ctrl, sc, mcap_path=None, log_rate=None, rrd_path=None, spawn=False, connect=None, foxglove=None
-) -> list:
+    model_path, plant, ctrl, sc, mcap_path=None, log_rate=None, rrd_path=None, spawn=False, connect=None, foxglove=None,
+    start_ns=0,
+) -> list:  # fmt: skip
     """The MCAP log and/or live Foxglove server (foxglove=(host, port)) of one episode, and/or its
-    Rerun stream (each optional)."""
+    Rerun stream (each optional); start_ns: the logs' time of the episode's start (0, or wall-clock)."""
+    from wipmj.loop.events import EventDetector
     from wipmj.robot import geometry, model
 
     sinks = []
@@ -89,6 +91,8 @@ def episode_sinks(
                 meta=meta,
                 log_every=every,
                 serve=foxglove,
+                events=EventDetector(timeline.build(sc, plant.dt), plant.dt),
+                start_ns=start_ns,
             )
         )
     if rrd_path or spawn or connect:

@@ -15,6 +15,7 @@ everything before a cut, and decodes both protobuf and the JSON channels of olde
 from __future__ import annotations
 
 import dataclasses
+import heapq
 import io
 import json
 import platform
@@ -34,6 +35,7 @@ from mcap.records import Attachment, Channel, Chunk, DataEnd, Footer, Message, M
 from mcap.stream_reader import StreamReader
 
 import wipmj
+from wipmj.logs.live import LiveChannel, LiveError, LiveServer  # noqa: F401 - LiveError: the CLI's, from here
 from wipmj.logs.protowire import Encoder, Field, file_descriptor_set, message_class
 from wipmj.output import OutputError, check_replaceable, writing
 
@@ -44,12 +46,10 @@ CHUNK_BYTES = 8 * 1024 * 1024  # chunks end after CHUNK_ROWS; the size limit onl
 # index entry per chunk in memory until the file ends, so chunks this size keep a day-long log's
 # index small.
 CHUNK_ROWS = 250
+PATH_SPACING_S = 0.02  # the axle's path on /path: a point every this long (and at each block's end)
+LATCHED = ("/scene", "/path")  # live: every message of these reaches each client when it subscribes
 QUEUE = 2  # blocks handed to the writer thread and not yet written
 FORMAT = "2"  # 1: JSON channels, one foxglove.FrameTransform per frame (wipmj 0.1); 2: protobuf
-
-
-class LiveError(ValueError):
-    """The Foxglove WebSocket server cannot start (port in use, unknown host): one line, exit 2."""
 
 
 class LogError(ValueError):
@@ -202,6 +202,8 @@ class FoxgloveSink:
         true_estimates=None,
         log_every: int,
         serve: tuple[str, int] | None = None,
+        events=None,
+        start_ns: int = 0,
     ):
         import foxglove
 
@@ -210,15 +212,13 @@ class FoxgloveSink:
         self.log_every = max(1, int(log_every))
         self.estimate_names = list(estimate_names)
         self.wheel_offsets = dict(wheel_offsets)
+        self.start_ns = int(start_ns)  # log times are this + simulated time (0, or a wall-clock start)
+        self._events = events  # wipmj.loop.events.EventDetector, or None: no /events
+        self._path_every = self.log_every * max(1, round(PATH_SPACING_S / (dt * self.log_every)))
+        self._path_last = None  # the last point of the path so far
+        self._path_blocks = 0
         self._ctx = foxglove.Context()
         self.server = None
-        if serve is not None:
-            host, port = serve
-            try:
-                self.server = foxglove.start_server(name="wipmj", host=host, port=port, context=self._ctx)
-            except RuntimeError as exc:
-                reason = str(exc).removeprefix("FoxgloveError: ")
-                raise LiveError(f"cannot serve Foxglove on {host}:{port}: {reason}") from None
         self._file = self._writer = None
         self._closed = False
         self._wall0 = None
@@ -231,6 +231,8 @@ class FoxgloveSink:
             if self.path is not None:
                 self._open_file(meta, true_estimates, scenario_text, model_xml)
             self._open_channels(meta.get("plant") == "mujoco")
+            if serve is not None:
+                self._serve(*serve)
             self._scene(shapes)
             if self._file is not None:
                 self._file.check()
@@ -254,6 +256,7 @@ class FoxgloveSink:
             "git_commit": git_commit(),
             "dt_s": repr(self.dt),
             "log_every": str(self.log_every),
+            "start_time_ns": str(self.start_ns),
             "estimate_names": json.dumps(self.estimate_names),
             "true_estimates": json.dumps(list(true_estimates or [])),
             **{k: str(v) for k, v in meta.items()},
@@ -273,32 +276,41 @@ class FoxgloveSink:
 
     def _open_channels(self, contact: bool) -> None:
         import foxglove
-        from foxglove.messages import FrameTransforms
+        from foxglove.messages import FrameTransforms, Log, SceneUpdate
 
         tables = dict(OURS)
         if not contact:
             for topic in ANALYTIC_ONLY_MISSING:
                 tables.pop(topic)
         tables["/adaptation"] = ("Adaptation", _adaptation_fields(self.estimate_names))
-        self._fields, self._channels = {}, {}
+        self._fields, self._channels, self._schemas = {}, {}, {}
         self._encoder = None  # made from the first block's column widths
         for topic, (name, fields) in tables.items():
-            schema = foxglove.Schema(
-                name=f"wipmj.{name}", encoding="protobuf", data=file_descriptor_set("wipmj", name, fields)
-            )
             self._fields[topic] = fields
-            self._channels[topic] = foxglove.Channel(
-                topic, schema=schema, message_encoding="protobuf", context=self._ctx
+            self._schemas[topic] = foxglove.Schema(
+                name=f"wipmj.{name}", encoding="protobuf", data=file_descriptor_set("wipmj", name, fields)
             )
         frames = [("pendulum", "world"), *((w, "pendulum") for w in self.wheel_offsets)]
         self._fields["/tf"] = tuple(_tf_fields(child, parent) for child, parent in frames)
-        self._channels["/tf"] = foxglove.Channel(
-            "/tf", schema=FrameTransforms.get_schema(), message_encoding="protobuf", context=self._ctx
-        )
+        self._schemas["/tf"] = FrameTransforms.get_schema()
+        # not from the block matrix: the robot once, the path a segment per block, the events as they come
+        extra = {"/scene": SceneUpdate, "/path": SceneUpdate} | ({"/events": Log} if self._events else {})
+        self._schemas.update((topic, cls.get_schema()) for topic, cls in extra.items())
+        for topic, schema in self._schemas.items():
+            self._channels[topic] = foxglove.Channel(
+                topic, schema=schema, message_encoding="protobuf", context=self._ctx
+            )
+        self._ids = {topic: i for i, topic in enumerate(self._channels, 1)}  # the live server's channel ids
+
+    def _serve(self, host: str, port: int) -> None:
+        channels = [
+            LiveChannel(self._ids[t], t, s.name, bytes(s.data), latched=t in LATCHED) for t, s in self._schemas.items()
+        ]
+        self.server = LiveServer(host, port, channels, rows_per_s=1.0 / (self.dt * self.log_every),
+                                 start_ns=self.start_ns)  # fmt: skip
 
     def _scene(self, shapes) -> None:
         """The robot's primitives once, each locked to its body's frame: /tf moves them."""
-        from foxglove.channels import SceneUpdateChannel
         from foxglove.messages import (
             Color,
             CubePrimitive,
@@ -330,8 +342,16 @@ class FoxgloveSink:
                 d = 2 * float(s.size[0])
                 prim["spheres"] = [SpherePrimitive(pose=pose, size=Vector3(x=d, y=d, z=d), color=color)]
             entities.append(SceneEntity(frame_id=s.body, id=f"{s.body}/{i}", frame_locked=True, **prim))
-        self._scene_channel = SceneUpdateChannel("/scene", context=self._ctx)
-        self._scene_channel.log(SceneUpdate(entities=entities), log_time=0)
+        self._log_extra("/scene", self.start_ns, SceneUpdate(entities=entities).encode())
+
+    def _log_extra(self, topic: str, t_ns: int, payload: bytes) -> None:
+        """A message not from the block matrix: to the file, and to the live clients (latched or not)."""
+        self._channels[topic].base.log(payload, t_ns, None)
+        if self.server is not None:
+            if topic in LATCHED:
+                self.server.latch(self._ids[topic], t_ns, payload)
+            else:
+                self.server.publish([(t_ns, ((self._ids[topic], payload),))], clock=False)
 
     # --- per block -----------------------------------------------------------------------------
 
@@ -347,8 +367,10 @@ class FoxgloveSink:
             if self._thread_error is not None:
                 raise self._thread_error
             item = self._block(rec, start, stop)
-            if item is not None:
-                self._queue.put(item)  # at most QUEUE blocks wait: memory stays bounded
+            events = self._events.block(rec, start, stop) if self._events is not None else []
+            path = self._path(rec, start, stop)
+            if item is not None or events or path is not None:
+                self._queue.put((item, events, path))  # at most QUEUE blocks wait: memory stays bounded
         if self.server is not None:
             self._pace(stop * self.dt)
 
@@ -362,20 +384,62 @@ class FoxgloveSink:
                 except BaseException as exc:  # noqa: BLE001 - re-raised in the runner's thread
                     self._thread_error = exc
 
-    def _write(self, values: np.ndarray, stamps: list[int]) -> None:
-        encoded = self._encoder.encode(values)
-        # the native call under Channel.log (bytes only: half the cost), row by row across the
-        # channels: a chunk holds its messages in log-time order, as a reader in file order wants them
+    def _write(self, item, events, path) -> None:
+        """One block's messages, in log-time order: the rows of the block matrix across the channels
+        (as a reader in file order wants a chunk), the block's events and its path segment among them."""
+        values, stamps = item if item is not None else (None, [])
+        encoded = self._encoder.encode(values) if item is not None else {}
+        extras = sorted([(self._ns(e.t_s), "/events", _log_message(e, self._ns(e.t_s))) for e in events]
+                        + ([path] if path is not None else []), key=lambda x: x[0])  # fmt: skip
+        # the native call under Channel.log (bytes only: half the cost)
         logs = [self._channels[topic].base.log for topic in encoded]
+        j = 0
         for stamp, row in zip(stamps, zip(*encoded.values())):
+            while j < len(extras) and extras[j][0] <= stamp:
+                self._channels[extras[j][1]].base.log(extras[j][2], extras[j][0], None)
+                j += 1
             for log, msg in zip(logs, row):
                 log(msg, stamp, None)
+        for t_ns, topic, payload in extras[j:]:
+            self._channels[topic].base.log(payload, t_ns, None)
+        if self.server is not None:
+            ids = [self._ids[topic] for topic in encoded]
+            rows = [(stamp, tuple(zip(ids, row))) for stamp, row in zip(stamps, zip(*encoded.values()))]
+            more = [(t_ns, ((self._ids[topic], payload),)) for t_ns, topic, payload in extras]
+            self.server.publish(list(heapq.merge(rows, more, key=lambda r: r[0])))
         self._unflushed += len(stamps)
         if self._writer is not None and self._unflushed >= CHUNK_ROWS:
             self._writer.flush()  # the chunk is on disk: a kill from here on loses only later rows
             self._unflushed = 0
         if self._file is not None:
             self._file.check()
+
+    def _ns(self, t_s: float) -> int:
+        """The log time [ns] of simulated time t_s."""
+        return self.start_ns + int(round(t_s * 1e9))
+
+    def _path(self, rec: dict, start: int, stop: int):
+        """(log time, "/path", a foxglove.SceneUpdate of the block's segment of the axle's path), or None:
+        one line strip per block, joined to the last one, every PATH_SPACING_S (the viewer keeps them all)."""
+        first = start + (-start) % self._path_every
+        steps = list(range(first, stop, self._path_every))
+        last_logged = stop - 1 - (stop - 1) % self.log_every
+        if last_logged >= start and (not steps or steps[-1] != last_logged):
+            steps.append(last_logged)
+        if not steps:
+            return None
+        from foxglove.messages import Color, LinePrimitive, LinePrimitiveLineType, Point3, SceneEntity, SceneUpdate
+
+        xyz = rec["qpos"][np.array(steps) - start, :3]
+        points = ([self._path_last] if self._path_last is not None else []) + [Point3(x=float(x), y=float(y),
+                  z=float(z)) for x, y, z in xyz]  # fmt: skip
+        self._path_last = points[-1]
+        t_ns = self._ns(steps[-1] * self.dt)
+        line = LinePrimitive(type=LinePrimitiveLineType.LineStrip, thickness=0.01, scale_invariant=False,
+                             points=points, color=Color(r=0.9, g=0.4, b=0.1, a=1.0))  # fmt: skip
+        self._path_blocks += 1
+        entity = SceneEntity(timestamp=_stamp(t_ns), frame_id="world", id=f"path/{self._path_blocks}", lines=[line])
+        return t_ns, "/path", SceneUpdate(entities=[entity]).encode()
 
     def _block(self, rec: dict, start: int, stop: int):
         """(values, log times in ns) of the block's logged rows: one matrix of every value, whose
@@ -386,12 +450,13 @@ class FoxgloveSink:
         n = len(ns)
         if n == 0:
             return None
+        stamps = ns + self.start_ns
         truth, est = rec["truth"][sl], rec["estimate"][sl]
         half = rec["qpos"][sl][:, 7 : 7 + len(self.wheel_offsets)] / 2
         parts = {
             "t": ns[:, None] / 1e9,
-            "sec": ns[:, None] // 1_000_000_000,
-            "nsec": ns[:, None] % 1_000_000_000,
+            "sec": stamps[:, None] // 1_000_000_000,
+            "nsec": stamps[:, None] % 1_000_000_000,
             "truth": truth,
             "estimate": est,
             "error": est - truth,
@@ -406,7 +471,7 @@ class FoxgloveSink:
         }
         if self._encoder is None:
             self._encoder = Encoder(self._messages(_layout(parts)))
-        return np.concatenate([np.reshape(v, (n, -1)) for v in parts.values()], axis=1), ns.tolist()
+        return np.concatenate([np.reshape(v, (n, -1)) for v in parts.values()], axis=1), stamps.tolist()
 
     def _messages(self, c: dict) -> dict:
         """Each topic's fields and the columns of the block matrix its values are in (c: _layout)."""
@@ -440,7 +505,7 @@ class FoxgloveSink:
                 "rotation": dict(zip("xyzw", quat)),
             }
         columns["/tf"] = tf
-        return {topic: (self._fields[topic], columns[topic]) for topic in self._channels}
+        return {topic: (fields, columns[topic]) for topic, fields in self._fields.items()}
 
     def _pace(self, t_sim: float) -> None:
         """Live: wait until the wall clock has caught up with the simulated time."""
@@ -450,6 +515,20 @@ class FoxgloveSink:
         if ahead > 0:
             time.sleep(ahead)
 
+    def _end_events(self, summary) -> None:
+        """Convergence and the end, known only now: in a chunk of their own (the last chunk's rows
+        are later than a convergence), and live without moving the viewers' clock back."""
+        ends = self._events.close(summary) if self._events is not None and summary is not None else []
+        if not ends:
+            return
+        if self._writer is not None:
+            self._writer.flush()
+        messages = [(self._ns(e.t_s), _log_message(e, self._ns(e.t_s))) for e in ends]
+        for t_ns, payload in messages:
+            self._channels["/events"].base.log(payload, t_ns, None)
+        if self.server is not None:
+            self.server.publish([(t_ns, ((self._ids["/events"], p),)) for t_ns, p in messages], clock=False)
+
     def close(self, summary: dict | None = None) -> None:
         """Write the run's summary metrics as metadata and finish the file."""
         if self._closed:
@@ -457,13 +536,15 @@ class FoxgloveSink:
         self._queue.put(None)
         self._thread.join()
         self._closed = True
+        with self._failing():
+            if self._thread_error is not None:
+                raise self._thread_error
+            self._end_events(summary)
         if self.server is not None:
             self.server.stop()
         if self._writer is None:
             return
         with self._failing():
-            if self._thread_error is not None:
-                raise self._thread_error
             if summary is not None:
                 self._writer.write_metadata("summary", {"json": json.dumps(summary, default=str)})
             self._writer.close()
@@ -482,6 +563,22 @@ def _layout(parts: dict) -> dict[str, np.ndarray]:
         out[name] = np.arange(k, k + w)
         k += w
     return out
+
+
+def _stamp(t_ns: int):
+    from foxglove.messages import Timestamp
+
+    return Timestamp(sec=t_ns // 1_000_000_000, nsec=t_ns % 1_000_000_000)
+
+
+def _log_message(event, t_ns: int) -> bytes:
+    """An event as a foxglove.Log (wipmj/loop/events.py: the kind in `name`)."""
+    from foxglove.messages import Log, LogLevel
+
+    from wipmj.loop.events import LOG_NAME
+
+    level = {"info": LogLevel.Info, "warning": LogLevel.Warning, "error": LogLevel.Error}[event.level]
+    return Log(timestamp=_stamp(t_ns), level=level, message=event.text, name=LOG_NAME + event.kind).encode()
 
 
 class _Failing:

@@ -141,7 +141,8 @@ def from_log(message: dict, start_ns: int = 0) -> Event:
     """An Event back from a decoded /events message (a replay shows what the live run showed);
     start_ns: the log's wall-clock start (log metadata start_time_ns), 0 for simulated time."""
     stamp = message.get("timestamp") or {}
-    t = (int(stamp.get("sec", 0)) * 1_000_000_000 + int(stamp.get("nsec", 0)) - start_ns) * 1e-9
+    sec, nsec = (int(stamp.get(k, stamp.get(alt, 0))) for k, alt in (("seconds", "sec"), ("nanos", "nsec")))
+    t = (sec * 1_000_000_000 + nsec - start_ns) * 1e-9  # google.protobuf.Timestamp, as foxglove.Log has it
     level = {v: k for k, v in LOG_LEVELS.items()}.get(int(message.get("level", 2)), "info")
     kind = str(message.get("name", "")).removeprefix(LOG_NAME)
     return Event(t, kind, str(message.get("message", "")), level=level)
