@@ -95,6 +95,25 @@ def cmd_model_check(args) -> int:
     return EXIT_CHECK_FAILED if failed else EXIT_OK
 
 
+def _start_time_ns(text: str) -> int:
+    """--start-time as nanoseconds since the Unix epoch (0: simulated time)."""
+    import datetime
+    import time
+
+    if text == "0":
+        return 0
+    if text == "now":
+        return time.time_ns()
+    try:
+        when = datetime.datetime.fromisoformat(text)
+    except ValueError:
+        when = None
+    if when is None or when.tzinfo is None or when.timestamp() < 0:
+        raise UsageError(f"--start-time {text!r}: expected 0, now, or an ISO 8601 time with its zone after 1970, "
+                         "such as 2026-12-18T14:00:00+00:00")  # fmt: skip
+    return int(when.timestamp()) * 1_000_000_000 + when.microsecond * 1000
+
+
 def cmd_run(args) -> int:
     from wipmj import assembly, catalog, scenario
     from wipmj.loop import metrics, timeline
@@ -118,6 +137,7 @@ def cmd_run(args) -> int:
     if sum(bool(o) for o in (args.rrd, args.rerun, args.rerun_connect)) > 1:
         raise UsageError("choose one Rerun output: --rrd FILE, --rerun or --rerun-connect URL")
     _check_positive(args.log_rate, "--log-rate", "a rate in Hz > 0")
+    start_ns = _start_time_ns(args.start_time)
     from wipmj.loop.runner import run_episode
 
     plant, ctrl = assembly.build(args.plant, args.model, args.controller, sc)
@@ -128,7 +148,7 @@ def cmd_run(args) -> int:
     if not 0 <= args.foxglove_port <= 65535:
         raise UsageError(f"--foxglove-port {args.foxglove_port}: expected a port number 0-65535 (0: any free port)")
     sinks = episode_sinks(
-        args.model, plant, ctrl, sc, mcap_path, args.log_rate, rrd_path, args.rerun, args.rerun_connect, live
+        args.model, plant, ctrl, sc, mcap_path, args.log_rate, rrd_path, args.rerun, args.rerun_connect, live, start_ns
     )
     if live:  # the address, even with --quiet: without it nobody can connect
         port = next(s.server.port for s in sinks if getattr(s, "server", None))
@@ -661,6 +681,13 @@ def _add_run(sub) -> None:
     run.add_argument("--plot", metavar="FILE.png", help="write the paper-style Figs. 2-3 as a PNG")
     run.add_argument("--mcap", metavar="FILE", help="record the episode to an MCAP file (see docs/logging.md)")
     run.add_argument("--log-rate", type=float, metavar="HZ", help="MCAP sample rate (default: every physics step)")
+    run.add_argument(
+        "--start-time",
+        default="0",
+        metavar="WHEN",
+        help="the MCAP's and the live stream's time of the episode's start: 0 (default, simulated time), now, or "
+        "an ISO 8601 time such as 2026-12-18T14:00:00+00:00 (the message fields t stay simulated seconds)",
+    )
     run.add_argument("--rrd", metavar="FILE", help="save a Rerun recording (open with: rerun FILE)")
     run.add_argument("--rerun", action="store_true", help="spawn a Rerun viewer and stream the episode live")
     run.add_argument("--rerun-connect", metavar="URL", help="stream to a running Rerun viewer at URL")
