@@ -59,6 +59,7 @@ def test_the_log_holds_the_events_at_their_times_and_reads_back(tmp_path):
     path = tmp_path / "dead.mcap"
     assert main(["run", "motor-dead", "--mcap", str(path), "--quiet", "--start-time", "2026-12-18T14:00:00+00:00"]) == 1
     log = read_log(path, topics={"/events", "/control"})
+    assert log.schemas["/events"] == ("foxglove.Log", "protobuf")
     start = int(log.meta["start_time_ns"])
     assert start == 1797602400 * 10**9
     events = [from_log(m, start) for m in log.messages["/events"]]

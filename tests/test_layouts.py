@@ -28,7 +28,6 @@ script = sys.modules["layouts_script"] = importlib.util.module_from_spec(_spec) 
 _spec.loader.exec_module(script)
 
 VIEWERS = ("foxglove", "lichtblick")
-NEW_TOPICS = {"/events", "/path"}  # being added to the logs; checked once a log has them
 
 
 def shipped(viewer: str, controller: str) -> dict:
@@ -361,8 +360,7 @@ def test_every_path_topic_and_frame_a_layout_names_is_in_a_log(tmp_path, control
     for three_d in (panels["ThreeDee"], configs["3D"]):
         assert three_d["followTf"] in {t["child_frame_id"] for t in log.messages["/tf"][-1]["transforms"]}
         for topic in three_d["topics"]:
-            assert topic in log.schemas or topic in NEW_TOPICS, topic
-            assert topic not in log.schemas or log.schemas[topic][0] == "foxglove.SceneUpdate", topic
+            assert log.schemas[topic][0] == "foxglove.SceneUpdate", topic
     for topic in (panels["Log"]["topicToRender"], configs["RosOut"]["topicToRender"]):
-        assert topic in log.schemas or topic in NEW_TOPICS, topic
-        assert topic not in log.schemas or log.schemas[topic][0] == "foxglove.Log", topic
+        # the writer declares a channel with its first message: a 0.1 s run has no event yet
+        assert topic == "/events" and topic not in log.counts or log.schemas[topic][0] == "foxglove.Log", topic
