@@ -8,7 +8,9 @@ Then compare it with the paper's law and LQR on the same suite:
         --controller examples/policy_controller.py:PpoPolicy
 
 Training starts from the paper's initial state with a random tilt offset of +-5 deg (noise-free
-sensors, as the paper's scenario), 100 Hz actions; the action space is rescaled to [-1, 1] for PPO.
+sensors, as the paper's scenario), 100 Hz actions in [-1, 1] (normalize_actions), the default
+observation (heading error, --observation absolute for the old one); POLICY.zip.json records them
+for examples/policy_controller.py.
 """
 
 import argparse
@@ -16,14 +18,15 @@ import json
 import time
 
 import gymnasium
-from gymnasium.wrappers import RescaleAction
 
-import wipmj.gym_env  # noqa: F401 - registers the environment
+import wipmj.gym_env  # registers the environment
 
 
-def make_env(scenario: str, tilt_range_deg: float):
-    env = gymnasium.make("wipmj/WheeledPendulum-v0", scenario=scenario, tilt_range_deg=tilt_range_deg)
-    return RescaleAction(env, -1.0, 1.0)
+def make_env(scenario: str, tilt_range_deg: float, observation: str):
+    return gymnasium.make(
+        "wipmj/WheeledPendulum-v0", scenario=scenario, tilt_range_deg=tilt_range_deg, observation=observation,
+        normalize_actions=True,
+    )  # fmt: skip
 
 
 def main() -> None:
@@ -37,11 +40,12 @@ def main() -> None:
     parser.add_argument("--tilt-range-deg", type=float, default=5.0)
     parser.add_argument("--envs", type=int, default=4, help="environments in parallel")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--observation", choices=list(wipmj.gym_env.OBSERVATIONS), default="heading_error")
     parser.add_argument("--out", default="ppo_wip.zip")
     args = parser.parse_args()
     vec = make_vec_env(
         make_env, n_envs=args.envs, seed=args.seed, vec_env_cls=SubprocVecEnv if args.envs > 1 else None,
-        env_kwargs={"scenario": args.scenario, "tilt_range_deg": args.tilt_range_deg},
+        env_kwargs={"scenario": args.scenario, "tilt_range_deg": args.tilt_range_deg, "observation": args.observation},
     )  # fmt: skip
     model = PPO("MlpPolicy", vec, seed=args.seed, n_steps=1024, batch_size=256, gamma=0.995, verbose=0, device="cpu")
     t0 = time.perf_counter()
@@ -50,7 +54,8 @@ def main() -> None:
     model.save(args.out)  # its actions are in [-1, 1]: x tau_max gives N m (examples/policy_controller.py)
     with open(args.out + ".json", "w") as f:
         json.dump({"timesteps": args.timesteps, "train_s": elapsed, "scenario": args.scenario,
-                   "tilt_range_deg": args.tilt_range_deg, "envs": args.envs}, f, indent=2)  # fmt: skip
+                   "tilt_range_deg": args.tilt_range_deg, "envs": args.envs, "observation": args.observation,
+                   "normalize_actions": True}, f, indent=2)  # fmt: skip
     print(f"trained {args.timesteps} steps in {elapsed:.0f} s; saved {args.out}")
 
 

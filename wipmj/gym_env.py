@@ -4,12 +4,16 @@
     import gymnasium, wipmj.gym_env
     env = gymnasium.make("wipmj/WheeledPendulum-v0", scenario="paper", plant="mujoco")
 
-Observation (12 floats): the state estimator's output from the robot's sensors, never the free
-joint: (theta, s, alpha) [rad, m, rad] and (omega, v, alpha_dot) [rad/s, m/s, rad/s], then the
-reference (theta_d, theta_d', theta_d'') [rad, rad/s, rad/s^2] and (alpha_d, alpha_d', alpha_d'').
+Observation: the state estimator's output from the robot's sensors, never the free joint, and the
+reference. observation="heading_error" (default, 11 floats): theta - theta_d wrapped to (-pi, pi],
+s, alpha [rad, m, rad], (omega, v, alpha_dot) [rad/s, m/s, rad/s], (theta_d', theta_d'')
+[rad/s, rad/s^2], (alpha_d, alpha_d', alpha_d''). observation="absolute" (12 floats, what
+examples/ppo_wip.zip was trained on): theta, s, alpha, omega, v, alpha_dot, then theta_d, theta_d',
+theta_d'', alpha_d, alpha_d', alpha_d''; theta and theta_d grow without bound on a heading ramp.
 It is the estimate at the last physics step of the previous action (one physics step, 1 ms, of
 sensing latency); reset() runs one physics step at zero torque to read the sensors.
-Action: (tau_l, tau_r) [N m], each within the motor limit +-tau_max. Reward per step: 1 (upright)
+Action: (tau_l, tau_r) [N m], each within the motor limit +-tau_max, or in [-1, 1] (x tau_max)
+with normalize_actions=True. Reward per step: 1 (upright)
 - 10 alpha^2 - (theta - theta_d)^2 - 0.01 ((tau_l/tau_max)^2 + (tau_r/tau_max)^2), from the true
 state. Terminated when the robot falls (|alpha| above the scenario's fall limit) or the physics
 diverges; truncated at the scenario's duration. Any scenario works: noise, faults, payload, pushes.
@@ -38,8 +42,23 @@ from wipmj.robot import plants
 from wipmj.robot.sensors import SensorModel
 
 ENV_ID = "wipmj/WheeledPendulum-v0"
-OBS_SIZE = 12
+OBSERVATIONS = {"heading_error": 11, "absolute": 12}  # name: size
 TILT_WEIGHT, HEADING_WEIGHT, EFFORT_WEIGHT = 10.0, 1.0, 0.01
+
+
+def wrap_angle(x: float) -> float:
+    """x in (-pi, pi]."""
+    return math.pi - (math.pi - x) % (2 * math.pi)
+
+
+def build_observation(kind: str, estimate, reference) -> np.ndarray:
+    """The agent's observation from the estimate (theta, s, alpha, omega, v, alpha_dot) and the
+    reference (theta_d, theta_d', theta_d'', alpha_d, alpha_d', alpha_d''); shared with
+    examples/policy_controller.py so a saved policy sees what it saw in training."""
+    if kind == "absolute":
+        return np.array([*estimate, *reference], dtype=np.float32)
+    # theta and theta_d both ramp (8 rad at 20 s in `paper`): a network gets their bounded difference
+    return np.array([wrap_angle(estimate[0] - reference[0]), *estimate[1:], *reference[1:]], dtype=np.float32)
 
 
 class WheeledPendulumEnv(gymnasium.Env):
@@ -53,6 +72,8 @@ class WheeledPendulumEnv(gymnasium.Env):
         model: str | None = None,
         tilt_range_deg: float = 0.0,
         render_mode: str | None = None,
+        observation: str = "heading_error",
+        normalize_actions: bool = False,
     ):
         self.scenario = scenario if hasattr(scenario, "zeta0") else scenarios.from_source(scenario)
         if plant not in plants.PLANTS:
@@ -61,6 +82,9 @@ class WheeledPendulumEnv(gymnasium.Env):
             raise ValueError(f"render_mode {render_mode!r}: expected None or 'rgb_array'")
         if render_mode and plant != "mujoco":
             raise ValueError(f"render_mode 'rgb_array' draws the MuJoCo model: plant {plant!r} has none")
+        if observation not in OBSERVATIONS:
+            raise ValueError(f"observation {observation!r}: expected one of {', '.join(map(repr, OBSERVATIONS))}")
+        self.observation, self.normalize_actions = observation, bool(normalize_actions)
         self.plant_name, self.model_path, self.render_mode = plant, model, render_mode
         self.plant = plants.make_plant(plant, model, self.scenario)
         p = self.plant.params
@@ -70,9 +94,12 @@ class WheeledPendulumEnv(gymnasium.Env):
         self.frame_skip = max(1, int(round(1.0 / (control_rate_hz * self.dt))))
         self.tilt_range = math.radians(tilt_range_deg)
         self.n_steps = build_timeline(self.scenario, self.dt).steps
-        limit = np.float32(self.tau_max)
+        limit = np.float32(1.0 if self.normalize_actions else self.tau_max)
         self.action_space = spaces.Box(-limit, limit, (2,), np.float32)
-        self.observation_space = spaces.Box(-np.inf, np.inf, (OBS_SIZE,), np.float32)
+        high = np.full(OBSERVATIONS[observation], np.inf, dtype=np.float32)
+        if observation == "heading_error":
+            high[0] = np.float32(math.pi)  # the wrapped heading error; the rest has no fixed bound
+        self.observation_space = spaces.Box(-high, high, dtype=np.float32)
         self.buf, _, _ = record_buffers(self.frame_skip, 0)
         self._renderer = None
         self.comp = None
@@ -104,7 +131,8 @@ class WheeledPendulumEnv(gymnasium.Env):
     def step(self, action):
         if self.comp is None:
             raise RuntimeError("call reset() before step()")
-        a = np.clip(np.asarray(action, dtype=np.float64).reshape(2), -self.tau_max, self.tau_max)
+        a = np.asarray(action, dtype=np.float64).reshape(2)
+        a = self.tau_max * np.clip(a, -1.0, 1.0) if self.normalize_actions else np.clip(a, -self.tau_max, self.tau_max)
         self._set_torques(a[0], a[1])
         n, code = self._advance(min(self.frame_skip, self.n_steps - self.k))
         row = self.buf[max(n - 1, 0)]  # the last recorded step (none if the robot fell at once)
@@ -129,7 +157,9 @@ class WheeledPendulumEnv(gymnasium.Env):
     def _obs(self, i: int) -> np.ndarray:
         r = self.buf[i]
         # estimate (6), then theta_d, theta_d', theta_d'', alpha_d, alpha_d', alpha_d'' (episode.LAYOUT)
-        return r[ROW_ESTIMATE : ROW_REFERENCE + 6].astype(np.float32)
+        return build_observation(
+            self.observation, r[ROW_ESTIMATE : ROW_ESTIMATE + 6], r[ROW_REFERENCE : ROW_REFERENCE + 6]
+        )
 
     def render(self):
         if self.render_mode != "rgb_array":
@@ -159,7 +189,9 @@ class WheeledPendulumEnv(gymnasium.Env):
 class WheeledPendulumVectorEnv(VectorEnv):
     """num_envs robots stepped together: each step runs every robot's compiled loop on a thread
     (the loop releases the GIL, as batch.run_batch does), with the next-step autoreset of
-    Gymnasium's vector environments."""
+    Gymnasium's vector environments. Its info is the single envs' info in Gymnasium's vector form:
+    info[key] an array over the robots, info["_" + key] the mask of those that set it (a robot
+    being reset on this step has only its reset info)."""
 
     metadata = {"autoreset_mode": AutoresetMode.NEXT_STEP}
 
@@ -175,9 +207,13 @@ class WheeledPendulumVectorEnv(VectorEnv):
 
     def reset(self, *, seed=None, options=None):
         seeds = [None] * self.num_envs if seed is None else [seed + i for i in range(self.num_envs)]
-        obs = [env.reset(seed=s)[0] for env, s in zip(self.envs, seeds)]
+        obs, infos = [], {}
+        for i, (env, s) in enumerate(zip(self.envs, seeds)):
+            o, info = env.reset(seed=s)
+            obs.append(o)
+            infos = self._add_info(infos, info, i)
         self._done[:] = False
-        return np.stack(obs), {}
+        return np.stack(obs), infos
 
     def step(self, actions):
         actions = np.asarray(actions)
@@ -185,9 +221,9 @@ class WheeledPendulumVectorEnv(VectorEnv):
         def one(i):
             env = self.envs[i]
             if self._done[i]:  # next-step autoreset: this step only resets the robot
-                return env.reset()[0], 0.0, False, False
-            obs, reward, terminated, truncated, _ = env.step(actions[i])
-            return obs, reward, terminated, truncated
+                obs, info = env.reset()
+                return obs, 0.0, False, False, info
+            return env.step(actions[i])
 
         results = list(self._pool.map(one, range(self.num_envs)))
         obs = np.stack([r[0] for r in results])
@@ -195,7 +231,10 @@ class WheeledPendulumVectorEnv(VectorEnv):
         terminated = np.array([r[2] for r in results])
         truncated = np.array([r[3] for r in results])
         self._done = terminated | truncated
-        return obs, rewards, terminated, truncated, {}
+        infos = {}
+        for i, r in enumerate(results):
+            infos = self._add_info(infos, r[4], i)
+        return obs, rewards, terminated, truncated, infos
 
     def close_extras(self, **kwargs):
         self._pool.shutdown(wait=True)
