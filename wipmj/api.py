@@ -45,7 +45,6 @@ __all__ = [
 
 CONTROLLERS: tuple[str, ...] = catalog.CONTROLLERS
 PLANTS: tuple[str, ...] = plants.PLANTS
-_PROTOCOL = ("name", "state_names", "n_adaptive", "freeze_on_saturation", "initial_state", "output", "project")
 
 
 def scenarios() -> list[str]:
@@ -107,16 +106,38 @@ def load_scenario(source: str | Path) -> scenario.Scenario:
 
 
 def make_controller(controller: str | Any, robot: Robot | None = None, scenario_: scenario.Scenario | None = None):
-    """A controller: a built-in name (CONTROLLERS), built for the robot and the scenario's [controller]
-    table, or your own object, which must have the attributes of controllers.base.Controller."""
+    """A controller, named any of the ways the command line and every function here take one: a
+    built-in name (CONTROLLERS), "FILE.py:NAME" or "package.module:NAME" (a class or factory in
+    your code), the class or factory itself (called with the robot's WipParams and the scenario's
+    [controller] table), or a controller object (used as it is). It must have the attributes of
+    controllers.base.Controller (docs/controllers.md).
+
+    Raises
+    ------
+    ValueError
+        An unknown name, a plugin that cannot be loaded or built, or an object that is no controller
+        (the message says what would be accepted).
+    """
+    robot = robot or load_robot()
+    return catalog.make_controller(controller, robot.params, scenario_.controller if scenario_ else None)
+
+
+def _buildable(controller, what: str) -> str | Any:
+    """A controller named so that it can be built for every episode (a name, a spec, a class or a
+    factory); ValueError for a controller object, which is one episode's state."""
+    from wipmj import plugins
+
     if isinstance(controller, str):
-        if controller not in CONTROLLERS:
-            raise ValueError(f"controller {controller!r}: expected one of {', '.join(CONTROLLERS)} or an object")
-        robot = robot or load_robot()
-        return catalog.make_controller(controller, robot.params, scenario_.controller if scenario_ else None)
-    missing = [a for a in _PROTOCOL if not hasattr(controller, a)]
-    if missing:
-        raise TypeError(f"controller: {type(controller).__name__} lacks {', '.join(missing)} (docs/api.md)")
+        if problem := catalog.name_problem(controller):
+            raise ValueError(problem)
+        return controller
+    if plugins.is_controller(controller):
+        raise ValueError(
+            f"controller {getattr(controller, 'name', controller)!r}: {what} builds a controller for every "
+            "episode; give its class or factory (or a name, FILE.py:NAME, package.module:NAME), not an object"
+        )
+    if not callable(controller):
+        plugins.build(controller, None)  # raises its one-line PluginError
     return controller
 
 
@@ -220,17 +241,20 @@ def run(
 
 def batch_run(
     scenario_: str | Path | scenario.Scenario,
-    controller: str,
+    controller: str | Any,
     variants: list[dict],
     robot: Robot | None = None,
     threads: int = 2,
 ) -> list[dict]:
     """Many MuJoCo episodes on `threads` threads; one summary per variant.
 
+    controller : a name, "FILE.py:NAME", "package.module:NAME", or a class or factory (built for each
+        variant's robot; a controller object is refused, it would be shared by every episode)
     variants : dicts of rider_mass_factor, com_height_factor, alpha0_deg, friction, gain_scale,
         initial_fraction (any subset; see ``wipmj sweep --help``).
     """
     sc = scenario_ if isinstance(scenario_, scenario.Scenario) else load_scenario(scenario_)
+    controller = _buildable(controller, "batch_run")
     unknown = sorted({k for v in variants for k in v} - set(batch.VARIABLES))
     if unknown:
         raise ValueError(f"variants: unknown keys {', '.join(unknown)}; accepted: {', '.join(batch.VARIABLES)}")
@@ -238,26 +262,52 @@ def batch_run(
     return batch.run_batch(sc, controller, [batch.Variant(**v) for v in variants], path, nthread=threads)
 
 
-def validate(suite: str = "paper", out: str | Path = "validate-out", robot: Robot | None = None, jobs: int = 2) -> dict:
-    """Run a validation suite (as ``wipmj validate --suite SUITE --out OUT --force``) and return its report.
+def validate(
+    suite: str = "paper",
+    out: str | Path = "validate-out",
+    robot: Robot | None = None,
+    jobs: int = 2,
+    controllers: list | None = None,
+) -> dict:
+    """Run a validation suite (as ``wipmj validate --suite SUITE --out OUT --force [--controller C ...]``)
+    and return its report.
+
+    controllers : each a name, "FILE.py:NAME", "package.module:NAME", or a class or factory defined at
+        the top level of a module (worker processes import it from there); default: the suite's own.
+        The claims suite takes one, a controller of the paper's law.
 
     Writes report.json, report.md, figures and logs to `out` like the command line; ValueError for
     an unknown suite or a model, scenario or controller it refuses.
     """
-    from wipmj import output
+    from wipmj import output, plugins
+    from wipmj.studies import claims as claim_checks
     from wipmj.studies import study
     from wipmj.studies import validate as suites
 
     if suite != "claims" and suite not in suites.SUITES:
         raise ValueError(f"suite {suite!r}: expected one of {', '.join(suites.SUITES)}, claims")
+    specs = None
+    if controllers is not None:
+        if isinstance(controllers, str) or not isinstance(controllers, list | tuple) or not controllers:
+            raise ValueError(f"controllers {controllers!r}: expected a non-empty list of controllers")
+        specs = [
+            c if isinstance(c, str) else plugins.spec_of(c) for c in (_buildable(c, "validate") for c in controllers)
+        ]
+        for spec in specs:
+            if plugins.is_plugin(spec) and (problem := plugins.problem(spec)):
+                raise ValueError(problem)
+        if suite == "claims" and len(specs) != 1:
+            raise ValueError(f"controllers: the claims suite takes one, got {len(specs)}")
     model_path = str(robot.path) if robot is not None else None
     model.load_model(model_path)  # a model it cannot load fails before any work
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     with output.exclusive(out, "out"):
         if suite == "claims":
-            study.claims(out, model_path=model_path, jobs=jobs, progress=None)
+            controller = specs[0] if specs else claim_checks.CONTROLLER
+            claim_checks.check_controller(controller, model_path)
+            study.claims(out, model_path=model_path, jobs=jobs, progress=None, controller=controller)
         else:
             study.forget_episodes(out)
-            study.validate(suite, out, model=model_path, jobs=jobs, progress=None)
+            study.validate(suite, out, model=model_path, jobs=jobs, progress=None, controllers=specs)
     return json.loads((out / "report.json").read_text())  # as the file has it (JSON types, NaN as null)

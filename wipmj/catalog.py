@@ -56,15 +56,29 @@ def linearise_forward_tilt(p: WipParams) -> tuple[np.ndarray, np.ndarray]:
     return A, B
 
 
-def make_controller(name: str, p: WipParams, overrides: dict | None = None):
-    """A controller by name (or a plugin, FILE.py:NAME); scenario [controller] overrides apply to the
-    backstepping family, and are handed to a plugin."""
+def name_problem(name: str) -> str | None:
+    """What is wrong with a controller's name (None: a built-in or a plugin spec), in one line."""
+    if name in DESCRIPTIONS or (":" in name and name.rpartition(":")[0] and name.rpartition(":")[2]):
+        return None
+    if name.endswith(".py"):
+        return f"controller {name!r}: a plugin file needs the name of its class or factory: {name}:NAME"
+    return (f"unknown controller {name!r}; available: {', '.join(CONTROLLERS)}, or your own as FILE.py:NAME or "
+            "package.module:NAME")  # fmt: skip
+
+
+def make_controller(name, p: WipParams, overrides: dict | None = None):
+    """A controller from any way to name one: a built-in name, a plugin spec (FILE.py:NAME,
+    package.module:NAME), a class or factory called (params, config), or a controller object
+    (returned as it is). Scenario [controller] overrides apply to the backstepping family, and are
+    handed to a plugin."""
     from wipmj import plugins
 
+    if not isinstance(name, str):
+        return plugins.build(name, p, overrides)
     if plugins.is_plugin(name):
         return plugins.load(name, p, overrides)
-    if name not in DESCRIPTIONS:
-        raise ValueError(f"unknown controller {name!r}; available: {', '.join(CONTROLLERS)}")
+    if problem := name_problem(name):
+        raise ValueError(problem)
     from wipmj.scenario import SCHEMA, ScenarioError
 
     unknown = sorted(set(overrides or {}) - set(SCHEMA["controller"]))

@@ -123,11 +123,8 @@ def cmd_run(args) -> int:
     plot_path = _writable(args.plot, "--plot")
     if args.plant not in plants.PLANTS:
         raise UsageError(f"unknown plant {args.plant!r}; available: {', '.join(plants.PLANTS)}")
-    if args.controller not in catalog.CONTROLLERS and ":" not in args.controller:
-        raise UsageError(
-            f"unknown controller {args.controller!r}; available: {', '.join(catalog.CONTROLLERS)} "
-            "or a plugin FILE.py:NAME"
-        )
+    if problem := catalog.name_problem(args.controller):
+        raise UsageError(problem)
     sc = scenario.load(args.scenario)
     _check_positive(args.duration, "--duration", "a number of seconds > 0")
     if args.duration is not None:
@@ -516,10 +513,8 @@ def _check_controller(spec: str) -> None:
             problem = pool.apply(plugins.problem, (spec,))
         if problem:
             raise plugins.PluginError(problem)
-    elif spec not in catalog.CONTROLLERS:
-        raise UsageError(
-            f"unknown controller {spec!r}; available: {', '.join(catalog.CONTROLLERS)} or a plugin FILE.py:NAME"
-        )
+    elif problem := catalog.name_problem(spec):
+        raise UsageError(problem)
 
 
 def _trace_episode(sc, controller, model_path, params, path, episode: int = 0):

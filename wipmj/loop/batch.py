@@ -69,7 +69,8 @@ def _copy(m: mujoco.MjModel) -> mujoco.MjModel:
 def make_variant_controller(name: str, p, scenario: Scenario, v: Variant):
     """The controller an episode of this variant uses (tilt gains scaled by gain_scale)."""
     overrides = dict(scenario.controller)
-    if (name == "lqr" or plugins.is_plugin(name)) and (v.gain_scale != 1.0 or v.initial_fraction is not None):
+    own = not isinstance(name, str) or plugins.is_plugin(name)  # the user's: no backstepping gains we know of
+    if (name == "lqr" or own) and (v.gain_scale != 1.0 or v.initial_fraction is not None):
         raise BatchError(
             f"gain_scale and initial_fraction act on the backstepping tilt gains and estimates; {name} has neither"
         )
@@ -93,8 +94,11 @@ def variant_scenario(scenario: Scenario, v: Variant) -> Scenario:
 
 def check_supported(scenario: Scenario, controller: str) -> None:
     """Raise BatchError for a controller the batch cannot build (every scenario is supported)."""
-    if controller not in catalog.CONTROLLERS and not plugins.is_plugin(controller):
-        raise BatchError(f"unknown controller {controller!r}; available: {', '.join(catalog.CONTROLLERS)}")
+    if isinstance(controller, str) and (problem := catalog.name_problem(controller)):
+        raise BatchError(problem)
+    if not isinstance(controller, str) and (plugins.is_controller(controller) or not callable(controller)):
+        raise BatchError(f"controller {controller!r}: the batch builds one per variant: a name, FILE.py:NAME, "
+                         "package.module:NAME, a class or a factory")  # fmt: skip
 
 
 def variant_episode(base: mujoco.MjModel, scenario: Scenario, controller: str, v: Variant, episode: int = 0):

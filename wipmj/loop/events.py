@@ -122,8 +122,9 @@ class EventDetector:
             gaps = np.diff(steps, prepend=self._last_saturated[w])
             for k in steps[gaps > self._hold]:  # an onset: no saturated step in the hold before it
                 tau = float(rec["tau_wheels"][k - start, w])
-                out.append(Event(k * self.dt, "saturation", f"{wheel} wheel saturated (applies {tau:+.2f} N m, not its command)", wheel=wheel,
-                                 magnitude=abs(tau), unit="N m", level="warning"))  # fmt: skip
+                text = f"{wheel} wheel saturated (applies {tau:+.2f} N m, not its command)"
+                out.append(Event(k * self.dt, "saturation", text, wheel=wheel, magnitude=abs(tau), unit="N m",
+                                 level="warning"))  # fmt: skip
             self._last_saturated[w] = int(steps[-1])
         return sorted(out, key=lambda e: e.t_s)
 
