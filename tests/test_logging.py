@@ -392,3 +392,92 @@ def test_every_chunk_holds_its_messages_in_log_time_order(tmp_path, log_rate):
         assert times == sorted(times)
     every = [t for c in chunks for t in c]
     assert len(set(every)) > len(every) // 10  # many distinct times: the check is not vacuous
+
+
+PUSH_EARLY = """name = "push-early"
+description = "The paper's start, a 100 N push at 0.3 s: an event within a second."
+duration_s = 1.0
+
+[initial]
+theta_rad = -0.1
+alpha_deg = 10.0
+v_m_s = 0.05
+
+[reference]
+theta_rate_rad_s = 0.4
+
+[push]
+t_s = 0.3
+duration_s = 0.1
+force_n = 100.0
+"""
+
+
+def _entity_rows(rrd, entity):
+    """[(sim_time in s, row as a dict)] of an entity's chunks on the timeline."""
+    rows = []
+    for c in rr.chunk.RrdReader(str(rrd)).stream().to_chunks():
+        if c.entity_path == entity:
+            rows += [r for r in c.to_record_batch().to_pylist() if r.get("sim_time") is not None]
+    return sorted(((r["sim_time"].total_seconds(), r) for r in rows), key=lambda x: x[0])
+
+
+def test_the_events_are_in_the_live_view_and_its_replay(tmp_path):
+    # A push at 0.3 s: the live Rerun sink logs it (TextLog and a mark on the tilt plot) at 0.3 s, and
+    # the replay of the MCAP, from /events, logs the same recording (`rerun rrd compare`).
+    from wipmj import catalog, scenario
+    from wipmj.assembly import episode_sinks, true_estimates
+    from wipmj.logs import mcaplog, rerun_view
+    from wipmj.loop import events, metrics, timeline
+    from wipmj.loop.runner import run_episode
+    from wipmj.robot import geometry, model, plants
+
+    toml, log, live, replayed = tmp_path / "push.toml", tmp_path / "r.mcap", tmp_path / "l.rrd", tmp_path / "r.rrd"
+    toml.write_text(PUSH_EARLY)
+    sc = scenario.load(str(toml))
+    plant = plants.make_plant("mujoco", None, sc)
+    ctrl = catalog.make_controller("backstepping", plant.params, sc.controller)
+    mj = model.load_model()
+    rec = rerun_view.open_stream(f"wipmj/{sc.name}", rrd=str(live))
+    detector = events.EventDetector(timeline.build(sc, plant.dt), plant.dt)
+    sink = rerun_view.RerunSink(rec, geometry.robot_shapes(mj), geometry.wheel_offsets(mj), ctrl.state_names,
+                                plant.dt, true_estimates(ctrl), events=detector)  # fmt: skip
+    sinks = [*episode_sinks(None, plant, ctrl, sc, mcap_path=log), sink]
+    ep = run_episode(plant, ctrl, sc, sinks=sinks)
+    for s in sinks:
+        s.close(metrics.summarize(ep))
+    rec.disconnect()
+
+    texts = [(t, r["TextLog:text"][0], r["TextLog:level"][0]) for t, r in _entity_rows(live, "/events")]
+    assert texts[0] == (0.3, "push 100 N along the heading for 0.1 s", "INFO"), texts
+    marks = [(t, r["Scalars:scalars"]) for t, r in _entity_rows(live, "/plots/tilt/events")]
+    assert marks[0] == (0.3, [0.0]) and len(marks) == len(texts)
+
+    if "/events" not in mcaplog.read_log(log, topics=set()).counts:
+        pytest.skip("the MCAP log has no /events channel (yet): the replay side is untested")
+    assert main(["replay", str(log), "--rrd", str(replayed)]) == 0
+    rerun_cli = str(Path(sys.executable).parent / "rerun")
+    for f in (live, replayed):
+        subprocess.run([rerun_cli, "rrd", "optimize", str(f), "-o", str(f) + ".o"], check=True, capture_output=True)
+    same = subprocess.run(
+        [rerun_cli, "rrd", "compare", "--unordered", str(live) + ".o", str(replayed) + ".o"], capture_output=True
+    )
+    assert same.returncode == 0, same.stderr.decode()[-500:]
+    assert [x[1] for x in texts] == [r["TextLog:text"][0] for _, r in _entity_rows(replayed, "/events")]
+
+
+def test_a_replay_logs_an_events_message_as_the_live_run_does(tmp_path):
+    # A /events message as the decoder hands it (foxglove.Log; google.protobuf.Timestamp), through
+    # the function the replay calls: the same TextLog as the live run's Event.
+    from wipmj.loop import events
+
+    msg = {"timestamp": {"seconds": 8, "nanos": 0}, "level": 4, "name": "wipmj/fell", "message": "fell (tilt 80 deg)"}
+    out = tmp_path / "e.rrd"
+    rec = rr.RecordingStream("wipmj_events")
+    rec.save(str(out))
+    from wipmj.logs import rerun_view
+
+    rerun_view.log_events(rec, [events.from_log(msg)])
+    rec.disconnect()
+    [(t, row)] = _entity_rows(out, "/events")
+    assert (t, row["TextLog:text"], row["TextLog:level"]) == (8.0, ["fell (tilt 80 deg)"], ["ERROR"])

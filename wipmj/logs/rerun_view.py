@@ -24,6 +24,11 @@ from wipmj.output import RerunError  # noqa: E402
 from wipmj.robot.geometry import quat_about_y  # noqa: E402
 
 TIMELINE = "sim_time"
+EVENTS = "events"  # the episode's events, a TextLog; also marked on the tilt plot (EVENT_MARKS)
+EVENT_MARKS = "plots/tilt/events"
+EVENTS_TOPIC = "/events"  # the MCAP's channel of them (foxglove.Log)
+LEVELS = {"info": rr.TextLogLevel.INFO, "warning": rr.TextLogLevel.WARN, "error": rr.TextLogLevel.ERROR}
+LEVEL_COLORS = {"info": [40, 140, 255], "warning": [255, 160, 0], "error": [230, 40, 40]}
 
 # panel entity -> title; the series under each are logged by log_series
 PANELS = {
@@ -38,28 +43,39 @@ PANELS = {
 }
 
 
+# The 3D eye: fixed, ~3.9 m from the middle of the paper scenario's circle (radius ~0.7 m, left of the start),
+# so the robot (1 m tall) is a third of the panel's height wherever it is on it. Left to the scene's bounds
+# the eye frames the 10 m ground, the robot a few dozen pixels; and rerun 0.41's tracking_entity, with
+# the view's time range (the path so far), follows the robot's first pose, not its current one.
+EYE, EYE_TARGET = [-2.4, -2.2, 1.5], [0.0, 0.6, 0.4]
+
+
 def blueprint() -> rrb.Blueprint:
-    """3D view on the left (showing everything up to the time cursor, so the path grows with time),
-    the paper-style plots on the right."""
+    """The robot in 3D over the event log on the left (the 3D view shows everything up to the time cursor,
+    so the path grows with time), the paper-style plots on the right, the estimates (8 series) in a
+    wide panel of their own below them so that every legend entry fits."""
     # Legends where the data is not: the transients open at the left (tilt, rates, torques from their
     # initial values), the heading ramps up from the bottom left; so top right, and top left for heading.
     corner = {"plots/heading": rrb.Corner2D.LeftTop}
-    plots = [
-        rrb.TimeSeriesView(origin=path, name=title, plot_legend=corner.get(path, rrb.Corner2D.RightTop))
-        for path, title in PANELS.items()
-    ]
+
+    def plot(path):
+        return rrb.TimeSeriesView(origin=path, name=PANELS[path], plot_legend=corner.get(path, rrb.Corner2D.RightTop))
+
     so_far = rr.VisibleTimeRange(
         TIMELINE, start=rr.TimeRangeBoundary.infinite(), end=rr.TimeRangeBoundary.cursor_relative()
     )
+    robot = rrb.Spatial3DView(
+        origin="world",
+        name="robot",
+        time_ranges=so_far,
+        eye_controls=rrb.EyeControls3D(position=EYE, look_target=EYE_TARGET),
+    )
+    grid = rrb.Grid(*(plot(p) for p in PANELS if p not in ("plots/estimates", "plots/heading_error")), grid_columns=2)
+    bottom = rrb.Horizontal(plot("plots/heading_error"), plot("plots/estimates"), column_shares=[1, 2])
     return rrb.Blueprint(
         rrb.Horizontal(
-            rrb.Spatial3DView(
-                origin="world",
-                name="robot",
-                time_ranges=so_far,
-                eye_controls=rrb.EyeControls3D(tracking_entity="world/robot"),  # the camera follows the robot
-            ),
-            rrb.Grid(*plots, grid_columns=2),
+            rrb.Vertical(robot, rrb.TextLogView(origin=EVENTS, name="events"), row_shares=[3, 1]),
+            rrb.Vertical(grid, bottom, row_shares=[3, 2]),
             column_shares=[2, 3],
         ),
         collapse_panels=True,
@@ -101,6 +117,32 @@ def log_static(rec: rr.RecordingStream, shapes) -> None:
     )
     # The axle's path: its look is static, its points are on the timeline (log_series).
     rec.log("world/path", rr.Points3D.from_fields(radii=0.005, colors=[[30, 120, 30]]), static=True)
+    # The events' marks: points on the tilt plot's zero line (their colours, by level, come with them).
+    rec.log(EVENT_MARKS, rr.SeriesPoints(names="events", markers="diamond", marker_sizes=6), static=True)
+
+
+def log_events(rec: rr.RecordingStream, events) -> None:
+    """The events (wipmj.loop.events.Event) in the event log and as marks on the tilt plot, at their times.
+    Only time, text and level: what a replay gets back from the MCAP's /events (events.from_log)."""
+    if not events:
+        return
+    # whole nanoseconds, rounded: a live run's k * dt and a replay's ns * 1e-9 land on the same time
+    ns = np.array([round(e.t_s * 1e9) for e in events], dtype="timedelta64[ns]")
+    times = [rr.TimeColumn(TIMELINE, duration=ns)]
+    levels = [e.level if e.level in LEVELS else "info" for e in events]
+    rec.send_columns(
+        EVENTS,
+        indexes=times,
+        columns=rr.TextLog.columns(text=[e.text for e in events], level=[LEVELS[v] for v in levels]),
+    )
+    rec.send_columns(
+        EVENT_MARKS,
+        indexes=times,
+        columns=[
+            *rr.Scalars.columns(scalars=np.zeros(len(events))),
+            *rr.SeriesPoints.columns(colors=[LEVEL_COLORS[v] for v in levels]),
+        ],
+    )
 
 
 def log_series(rec: rr.RecordingStream, a: dict, wheel_offsets) -> None:
@@ -198,6 +240,7 @@ def replay(path, open_recording, rows: int = 4000, progress=None):
     recording is opened once the log's model is read, so a log that is no episode writes nothing;
     rows: samples per block; progress(samples so far, log) after each."""
     from wipmj.logs import mcaplog
+    from wipmj.loop import events
     from wipmj.robot import geometry, model
 
     view = {}
@@ -222,19 +265,30 @@ def replay(path, open_recording, rows: int = 4000, progress=None):
         if progress is not None:
             progress(blocks.samples, log)
 
+    def on_message(topic, msg, log):
+        if topic != EVENTS_TOPIC:
+            return blocks(topic, msg, log)
+        if not view:
+            start(log)
+        log_events(view["rec"], [events.from_log(msg, int(log.meta.get("start_time_ns", 0)))])
+
     blocks = mcaplog.EpisodeBlocks(emit, rows)
-    log = mcaplog.read_log(path, topics=set(mcaplog.EPISODE_TOPICS), on_message=blocks)
+    # (a log older than the events has no /events: nothing to read there)
+    log = mcaplog.read_log(path, topics={*mcaplog.EPISODE_TOPICS, EVENTS_TOPIC}, on_message=on_message)
     blocks.finish(log)
     return log, view["rec"], blocks.samples
 
 
 class RerunSink:
-    """Runner sink streaming blocks of an episode to Rerun as they are simulated."""
+    """Runner sink streaming blocks of an episode to Rerun as they are simulated; events: an
+    EventDetector (wipmj.loop.events) whose events go to the event log, or None for none."""
 
-    def __init__(self, rec: rr.RecordingStream, shapes, wheel_offsets, estimate_names, dt: float, truth=None):
+    def __init__(self, rec: rr.RecordingStream, shapes, wheel_offsets, estimate_names, dt: float, truth=None,
+                 *, events=None):  # fmt: skip
         self.rec, self.wheel_offsets, self.dt = rec, wheel_offsets, dt
         self.names = list(estimate_names)
         self.truth = list(truth or [])
+        self.events = events
         log_static(rec, shapes)
 
     def block(self, rec_arrays: dict, start: int, stop: int) -> None:
@@ -244,9 +298,13 @@ class RerunSink:
         a["estimate_names"] = self.names
         a["true_estimates"] = self.truth
         log_series(self.rec, a, self.wheel_offsets)
+        if self.events is not None:
+            log_events(self.rec, self.events.block(rec_arrays, start, stop))
 
     def close(self, summary=None) -> None:
-        """Flush the recording."""
+        """The end's events (as the MCAP log has them: only with a summary), and flush the recording."""
+        if self.events is not None and summary is not None:
+            log_events(self.rec, self.events.close(summary))
         try:
             self.rec.flush(timeout_sec=10.0)
         except RuntimeError as exc:  # the viewer went away (or never came up): the episode's other outputs stand
