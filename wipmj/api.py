@@ -44,6 +44,13 @@ __all__ = [
 ]
 
 CONTROLLERS: tuple[str, ...] = catalog.CONTROLLERS
+
+
+def __dir__() -> list[str]:
+    """The public names only (not the modules this one imports)."""
+    return sorted(__all__)
+
+
 PLANTS: tuple[str, ...] = plants.PLANTS
 
 
@@ -156,6 +163,11 @@ class Result:
     episode: Episode
     summary: dict
 
+    def __repr__(self) -> str:
+        s, ep = self.summary, self.episode
+        return (f"Result({s['scenario']!r} on {s['plant']} with {s['controller']}: {s['status']}, "
+                f"{ep.n} samples over {s['t_end_s']:g} s, t_converge_s={s['t_converge_s']})")  # fmt: skip
+
     @property
     def t(self) -> np.ndarray:
         """Time [s], shape (n,)."""
@@ -198,6 +210,7 @@ def run(
     rrd: str | Path | None = None,
     log_rate_hz: float | None = None,
     keep_samples: int = MAX_KEPT_SAMPLES,
+    traceback: bool = False,
 ) -> Result:
     """Run one closed-loop episode.
 
@@ -215,6 +228,8 @@ def run(
     keep_samples : the most samples Result.episode's arrays hold (default 2 000 000, ~0.5 GB: every
         step of a run up to 2000 s at 1 kHz, every m-th step of a longer one); 0 keeps none (the
         summary is computed as the run goes either way, so memory stays flat at any duration)
+    traceback : print your controller's traceback (file and line) to stderr if it raised; the episode
+        ends there either way, with status "error" and the one-line reason in summary["error"]
     """
     sc = scenario_ if isinstance(scenario_, scenario.Scenario) else load_scenario(scenario_)
     if duration_s is not None:
@@ -233,6 +248,10 @@ def run(
     if not isinstance(keep_samples, int) or keep_samples < 0:
         raise ValueError(f"keep_samples {keep_samples!r}: expected an integer >= 0")
     ep = run_episode(the_plant, ctrl, sc, sinks=sinks, engine=engine, keep=keep_samples)
+    if traceback and ep.error_traceback:
+        import sys
+
+        sys.stderr.write(ep.error_traceback)
     summary = metrics.summarize(ep)
     for sink in sinks:
         sink.close(summary)

@@ -101,5 +101,9 @@ def episode_sinks(
         rec = rerun_view.open_stream(
             f"wipmj/{sc.name}", rrd=str(rrd_path) if rrd_path else None, spawn=spawn, connect=connect
         )
-        sinks.append(rerun_view.RerunSink(rec, shapes, offsets, ctrl.state_names, plant.dt, true_estimates(ctrl)))
+        # its own detector: one hands each event out once
+        events = EventDetector(timeline.build(sc, plant.dt), plant.dt)
+        sinks.append(
+            rerun_view.RerunSink(rec, shapes, offsets, ctrl.state_names, plant.dt, true_estimates(ctrl), events=events)
+        )
     return sinks

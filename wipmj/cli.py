@@ -162,6 +162,8 @@ def cmd_run(args) -> int:
     summary = metrics.summarize(ep)
     for sink in sinks:
         sink.close(summary)
+    if ep.error_traceback and args.traceback:
+        sys.stderr.write(ep.error_traceback)
     print(metrics.format_summary(summary))
     interrupted = ep.status == "interrupted"
     if mcap_path:
@@ -569,6 +571,11 @@ def build_parser() -> argparse.ArgumentParser:
     _add_list(sub)
     for command in sub.choices.values():
         command.add_argument("--quiet", "-q", action="store_true", help="no progress display")
+        command.add_argument(
+            "--traceback",
+            action="store_true",
+            help="on an error in your controller (or any error), show its traceback with file and line",
+        )
     return parser
 
 
@@ -1150,6 +1157,10 @@ def main(argv: list[str] | None = None) -> int:
         ValidateError,
         PluginError,
     ) as exc:
+        if args.traceback:
+            import traceback
+
+            traceback.print_exception(getattr(exc, "cause", None) or exc, file=sys.stderr)
         print(f"wipmj {args.command}: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
     except KeyboardInterrupt as exc:

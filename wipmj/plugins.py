@@ -43,8 +43,8 @@ def find(spec: str):
     except PluginError:
         raise
     except Exception as exc:  # user code: whatever it raises on import is reported in one line
-        raise PluginError(
-            f"controller plugin {spec!r}: importing {target} failed: {type(exc).__name__}: {exc}"
+        raise _with_cause(
+            PluginError(f"controller plugin {spec!r}: importing {target} failed: {type(exc).__name__}: {exc}"), exc
         ) from None
     factory = getattr(module, name, None)
     if factory is None:
@@ -81,11 +81,20 @@ def _call(factory, name: str, what: str, params, overrides):
     try:
         ctrl = factory(params, dict(overrides or {}))
     except Exception as exc:
-        raise PluginError(f"{what}: {name}(params, config) raised {type(exc).__name__}: {exc}") from None
+        raise _with_cause(
+            PluginError(f"{what}: {name}(params, config) raised {type(exc).__name__}: {exc}"), exc
+        ) from None
     missing = [a for a in PROTOCOL if not hasattr(ctrl, a)]
     if missing:
         raise PluginError(f"{what}: the controller lacks {', '.join(missing)} (docs/controllers.md)")
     return ctrl
+
+
+def _with_cause(error: PluginError, cause: BaseException) -> PluginError:
+    """The one-line error, holding the user's exception for --traceback (`cause`; not chained, so an
+    uncaught one still prints one message)."""
+    error.cause = cause
+    return error
 
 
 def spec_of(obj) -> str:

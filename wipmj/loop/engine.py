@@ -110,6 +110,7 @@ for _law in (laws.paper_law, laws.weighted_law, laws.full_law, laws.lyapunov, la
 
 # What run_block returns: the episode goes on (or is over), ended, or waits for a Python controller.
 RUNNING, DIVERGED, FELL, CONTROL, PROJECT = 0, 1, 2, 3, 4
+TORQUE_DIVERGED = 5  # DIVERGED because the controller's torque was not finite (the state still was)
 _BAD_WARNINGS = [int(w) for w in (mujoco.mjtWarning.mjWARN_BADQPOS, mujoco.mjtWarning.mjWARN_BADQVEL,
                                   mujoco.mjtWarning.mjWARN_BADQACC)]  # fmt: skip
 W_BADQPOS, W_BADQVEL, W_BADQACC = _BAD_WARNINGS
@@ -546,7 +547,7 @@ def run_block(k0, k1, r0, cfg, state, ctl, sig, mj, an, normals, buf, extra, law
                     control(k, c, s, ctl)
             if phase <= 1:
                 if not math.isfinite(s["tau1"] + s["tau2"]):  # a diverging controller
-                    return DIVERGED, k
+                    return TORQUE_DIVERGED, k
                 mix_and_adapt(c, s, ctl, period * c["dt"])
                 if python and c["k_state"] > 0:
                     s["phase"] = 2
@@ -641,11 +642,23 @@ class LawError(EngineError):
 
 
 class ControllerError(Exception):
-    """A Python controller raised, or returned the wrong shapes, at a control tick (`step`)."""
+    """A Python controller raised, or returned the wrong shapes or a non-finite torque, at a control
+    tick (`step`); its cause is the controller's own exception, traceback and all."""
 
     def __init__(self, message: str, step: int):
         super().__init__(message)
         self.step = step
+
+
+def where(exc: BaseException) -> str:
+    """ " (FILE:LINE)" of the innermost frame of an exception's traceback outside wipmj itself (the
+    user's line), or "" if every frame is ours."""
+    import traceback
+    from pathlib import Path
+
+    ours = Path(__file__).resolve().parents[1]
+    frames = [f for f in traceback.extract_tb(exc.__traceback__) if ours not in Path(f.filename).resolve().parents]
+    return f" ({frames[-1].filename}:{frames[-1].lineno})" if frames else ""
 
 
 _announced = False
@@ -811,7 +824,7 @@ class Loop:
             if len(out.tau) != 2 or np.shape(out.x_dot) != np.shape(self.x):
                 raise ValueError(f"output tau of {len(out.tau)} values, x_dot of shape {np.shape(out.x_dot)}")
         except Exception as exc:  # a user's controller failed: the episode ends here, with the reason
-            message = f"{self.controller.name} at t = {t:.3f} s: {type(exc).__name__}: {exc}"
+            message = f"{self.controller.name} at t = {t:.3f} s: {type(exc).__name__}: {exc}{where(exc)}"
             raise ControllerError(message, k) from exc
         s["tau1"], s["tau2"], s["lyap"] = tau1, tau2, lyap
         self.x_dot[:] = out.x_dot

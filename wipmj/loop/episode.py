@@ -33,6 +33,7 @@ class Episode:
     controller: str
     scenario: str
     error: str = ""  # why a controller's exception ended the episode (status "error")
+    error_traceback: str = ""  # that exception's traceback, formatted (a Python controller's)
     steps: int = -1  # physics steps simulated (-1: as many as samples); the arrays may hold fewer
     running: object = None  # metrics.Running: the summary taken in block by block as the episode ran
     randomised: dict = dataclasses.field(default_factory=dict)  # its scenario's [randomise] values

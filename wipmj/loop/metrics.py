@@ -178,21 +178,37 @@ def _summary(ep, t_c, *, max_tilt, rms_tilt_late, rms_heading_late, peak, rms_to
 
 
 def format_summary(m: dict) -> str:
-    """Human-readable summary lines."""
+    """Human-readable summary lines: after an error or a divergence, only what is known up to it; a
+    quantity that needs more of the episode than it ran (RMS after 10 s) says so instead of nan."""
     t_c = m["t_converge_s"]
-    lines = [
+    head = (
         f"{m['scenario']} on {m['plant']} with {m['controller']}: {m['status']}"
         + (f" at t = {m['t_end_s']:.2f} s" if m["status"] != "ok" else "")
-        + (f" ({m['error']})" if m.get("error") else ""),
+        + (f" ({m['error']})" if m.get("error") else "")
+    )
+    if m["status"] in ("error", "diverged"):
+        why = {"error": "the controller raised (--traceback shows where)"}.get(m["status"]) or (
+            "the controller's torque was not finite" if m.get("error") else "the state was no longer finite"
+        )
+        return f"{head}\n  the episode stopped: {why}; max |alpha| up to then {m['max_abs_tilt_deg']:.2f} deg"
+    late = (
+        f"RMS alpha {m['rms_tilt_deg_after_10s']:.4f} deg, "
+        f"RMS heading error {m['rms_heading_err_rad_after_10s']:.3g} rad"
+        if math.isfinite(m["rms_tilt_deg_after_10s"])
+        else "none (the episode is shorter than 10 s)"
+    )
+    turning = (
+        f"turn radius {m['turn_radius_m']:.2f} m" if math.isfinite(m["turn_radius_m"]) else "not turning at the end"
+    )
+    lines = [
+        head,
         f"  converged (|alpha| < {TILT_TOL_DEG} deg and |theta - theta_d| < {HEADING_TOL_RAD} rad by "
         f"{CONVERGE_BY_S:.0f} s): {'yes' if m['converged'] else 'no'}"
         + (f", from t = {t_c:.2f} s" if t_c is not None else ""),
-        f"  max |alpha| {m['max_abs_tilt_deg']:.2f} deg; after 10 s: RMS alpha {m['rms_tilt_deg_after_10s']:.4f} deg, "
-        f"RMS heading error {m['rms_heading_err_rad_after_10s']:.5f} rad",
+        f"  max |alpha| {m['max_abs_tilt_deg']:.2f} deg; after 10 s: {late}",
         f"  wheel torque peak {m['peak_wheel_torque_nm']:.2f} N m, RMS {m['rms_wheel_torque_nm']:.2f} N m, "
         f"saturated {100 * m['saturation_fraction']:.1f} % of steps",
-        f"  final speed {m['final_speed_m_s']:.3f} m/s, distance {m['final_distance_m']:.2f} m, "
-        f"turn radius {m['turn_radius_m']:.2f} m (nothing in the paper's scheme controls v)",
+        f"  final speed {m['final_speed_m_s']:.3f} m/s, distance {m['final_distance_m']:.2f} m, {turning}",
         "  estimator RMS error: " + ", ".join(f"{k} {v:.2e}" for k, v in m["estimator_rms_err"].items()),
     ]
     if m.get("randomised"):

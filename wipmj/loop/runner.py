@@ -13,11 +13,22 @@ import math
 import signal
 import sys
 import threading
+import traceback
 
 import numpy as np
 
 from controllers.base import LawController
-from wipmj.loop.engine import DIVERGED, FELL, RUNNING, ControllerError, LawError, Loop, compile_law, has_compiled_law
+from wipmj.loop.engine import (
+    DIVERGED,
+    FELL,
+    RUNNING,
+    TORQUE_DIVERGED,
+    ControllerError,
+    LawError,
+    Loop,
+    compile_law,
+    has_compiled_law,
+)  # fmt: skip
 from wipmj.loop.episode import NO_EXTRAS, Episode, record_buffers, views
 from wipmj.loop.timeline import build as build_timeline
 from wipmj.robot.plants import MujocoPlant, Plant
@@ -153,7 +164,7 @@ ERROR = -1  # a Python controller's exception ended the episode
 
 def _run(loop, n, block, collect, progress, interrupted):
     """The episode's blocks of BLOCK_S; (status, stop step, steps handed to the collector, error)."""
-    status, stop, error, k = "ok", n, "", 0
+    status, stop, error, k, dt = "ok", n, "", 0, collect.running.dt
     while k < n:
         if interrupted:
             status, stop = "interrupted", k
@@ -163,6 +174,9 @@ def _run(loop, n, block, collect, progress, interrupted):
             code, at = loop.advance(k, k1, *collect.buffers(k, k1))
         except ControllerError as exc:  # a user's controller failed: the episode ends there, with the reason
             code, at, error = ERROR, exc.step, str(exc)
+            collect.traceback = "".join(traceback.format_exception(exc.__cause__ or exc))
+        if code == TORQUE_DIVERGED:  # diverged, and the controller's output went first: say so
+            code, error = DIVERGED, f"{loop.controller.name} returned a non-finite torque at t = {at * dt:.3f} s"
         if code != RUNNING:
             status, stop = {DIVERGED: "diverged", FELL: "fell", ERROR: "error"}[code], at
             break
@@ -205,6 +219,8 @@ class _Collector:
         # loop writes every column of its rows); the extras are NaN where nothing records them.
         self.kept = (np.empty((rows, self.buf.shape[1])), np.full((rows, self.extra_buf.shape[1]), np.nan))
         self.n_kept = 0
+        self.traceback = ""  # a Python controller's exception, formatted (status "error")
+
 
     def buffers(self, k0: int, k1: int) -> tuple[np.ndarray, np.ndarray]:
         """Where the loop records steps k0 .. k1-1 (row 0 is step k0): the row buffer and the extras'."""
@@ -256,6 +272,7 @@ def _finish(plant, controller, scenario, collect, status, stop, flushed, x, dt, 
         controller=controller.name,
         scenario=scenario.name,
         error=error,
+        error_traceback=collect.traceback,
         steps=stop,
         running=collect.running,
         randomised=dict(scenario.drawn),
