@@ -143,3 +143,15 @@ def test_a_cache_or_its_parent_owned_by_another_user_is_refused(tmp_path):
         os.chown(cache if owner == "cache" else parent, 1, 1)  # uid 1 (daemon): not us, not root
         r = _python("import os, wipmj; print(os.environ['NUMBA_CACHE_DIR'])", tmp_path, NUMBA_CACHE_DIR=str(parent))
         assert Path(r.stdout.strip()) != cache and "not a private directory" in r.stderr, owner
+
+
+@pytest.mark.slow
+def test_a_study_that_compiles_says_so_once_for_all_its_workers(tmp_path):
+    """Cold cache, two worker processes each compiling: one notice, before the work, from the parent."""
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "cache")}
+    env.pop("WIPMJ_COMPILE_ANNOUNCED", None)
+    argv = ["validate", "--suite", "paper", "--jobs", "2", "--duration", "0.3", "--out", str(tmp_path / "o"), "-q"]
+    r = subprocess.run([sys.executable, "-m", "wipmj", *argv], capture_output=True, text=True, env=env, cwd=tmp_path)
+    assert r.returncode in (0, 1), r.stderr  # 0.3 s is too short for the claims: 1
+    assert r.stderr.count("wipmj: compiling the simulation engine") == 1
+    assert r.stderr.startswith("wipmj: compiling the simulation engine")

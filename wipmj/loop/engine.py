@@ -661,17 +661,20 @@ def where(exc: BaseException) -> str:
     return f" ({frames[-1].filename}:{frames[-1].lineno})" if frames else ""
 
 
-_announced = False
+_ANNOUNCED = "WIPMJ_COMPILE_ANNOUNCED"  # set once said: worker processes inherit it and keep quiet
 
 
-def _announce_compilation() -> None:
-    """Say once per process, on stderr, when the loop is compiled rather than loaded from the cache."""
-    global _announced
+def announce_compilation() -> None:
+    """Say once per process tree, on stderr, when the loop is compiled rather than loaded from the
+    cache (wipmj/__init__.py keys the cache by the sources: an edit is a fresh, empty directory).
+    Called before a study starts its workers (studies/workers.py) and by every compiled Loop."""
+    if os.environ.get(_ANNOUNCED):
+        return
+    os.environ[_ANNOUNCED] = "1"
     cache = os.environ.get("NUMBA_CACHE_DIR", "")
-    if not _announced and not glob.glob(os.path.join(cache, "**", "engine*run_block*.nbi"), recursive=True):
+    if not glob.glob(os.path.join(cache, "**", "engine*run_block*.nbi"), recursive=True):
         sys.stderr.write("wipmj: compiling the simulation engine (once after install or upgrade, ~15 s) ...\n")
         sys.stderr.flush()
-    _announced = True
 
 
 # ---- the engine's boundary -----------------------------------------------------------------------
@@ -691,7 +694,7 @@ class Loop:
 
         self.compiled = compiled
         if compiled:
-            _announce_compilation()
+            announce_compilation()
         self.controller = controller
         self.sensor_model = sensor_model
         self.dt = dt = plant.dt

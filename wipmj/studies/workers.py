@@ -31,6 +31,9 @@ def _die_with_parent() -> None:
 
 def executor(jobs: int) -> concurrent.futures.ProcessPoolExecutor:
     """A process pool of `jobs` workers that die with this process."""
+    from wipmj.loop.engine import announce_compilation
+
+    announce_compilation()  # here, once, not in each worker as it compiles
     return concurrent.futures.ProcessPoolExecutor(max_workers=jobs, initializer=_die_with_parent)
 
 
