@@ -1,8 +1,10 @@
 """Sweeps: specs, seeded designs, end to end, resume, and a real local Dask cluster."""
 
 import csv
+import io
 import json
 import math
+import re
 from pathlib import Path
 
 import numpy as np
@@ -221,8 +223,8 @@ def test_a_lost_worker_is_survived_and_every_episode_is_written_once(tmp_path, m
 
 
 def test_a_full_disk_mid_row_is_one_line_and_resume_completes_the_csv(tmp_path, monkeypatch, capsys):
-    # The CSV's file fails with ENOSPC once 700 bytes are written, in the middle of a row, as a
-    # full disk does; the rows before it stay, the cut row is dropped, --resume finishes the sweep.
+    # The CSV's file fails with ENOSPC in the middle of a row (10 bytes into the fifth), as a full
+    # disk does; the rows before it stay, the cut row is dropped, --resume finishes the sweep.
     import builtins
     import errno
 
@@ -231,6 +233,8 @@ def test_a_full_disk_mid_row_is_one_line_and_resume_completes_the_csv(tmp_path, 
     base = ["sweep", str(sc), "--n", "8", "--vary", "alpha0_deg=uniform:0,20", "--chunk", "2", "--jobs", "1"]
     base += ["--worst", "0"]
     assert main([*base, "--out", str(tmp_path / "full")]) == 0
+    header_and_4_rows = (tmp_path / "full" / "episodes.csv").read_bytes().split(b"\n")[:5]
+    cut = sum(len(line) + 1 for line in header_and_4_rows) + 10
     real_open = builtins.open
 
     class Filling:
@@ -238,8 +242,8 @@ def test_a_full_disk_mid_row_is_one_line_and_resume_completes_the_csv(tmp_path, 
             self.f, self.written = f, 0
 
         def write(self, s):
-            if self.written + len(s) > 700:
-                self.f.write(s[: 700 - self.written])  # what fits reaches the disk
+            if self.written + len(s) > cut:
+                self.f.write(s[: cut - self.written])  # what fits reaches the disk
                 self.f.flush()
                 raise OSError(errno.ENOSPC, "No space left on device")
             self.written += len(s)
@@ -264,7 +268,7 @@ def test_a_full_disk_mid_row_is_one_line_and_resume_completes_the_csv(tmp_path, 
     err = capsys.readouterr().err.strip()
     assert err == f"wipmj sweep: error: cannot write {part / 'episodes.csv'}: No space left on device (errno 28)"
     data = (part / "episodes.csv").read_bytes()
-    assert len(data) == 700 and not data.endswith(b"\n")  # cut in the middle of a row
+    assert len(data) == cut and not data.endswith(b"\n")  # cut in the middle of a row
     kept = len(sweep.read_done(part / "episodes.csv"))
     assert 0 < kept < 8
     monkeypatch.undo()
@@ -349,6 +353,29 @@ def test_a_result_row_has_each_summary_figure_in_its_column():
     assert all(row[k] == "" for k in batch.VARIABLES if k != "friction")
     assert all(row[k] == f"v-{k}" for k in sweep.COLUMNS[2 + len(batch.VARIABLES) : -1])
     assert row["randomised"] == "mass_factor=1.25;imu_delay_s=0.004"
+
+
+def test_csv_numbers_read_cleanly_and_keep_their_precision():
+    # A convergence time on the step grid computed as k * dt, and a grid point from linspace: float noise.
+    noisy, grid = 1898 * 0.001, float(np.linspace(0, 0.3, 4)[1])
+    assert repr(noisy) == "1.8980000000000001" and repr(grid) == "0.09999999999999999"
+    summary = {k: None for k in sweep.COLUMNS}
+    summary.update(status="ok", converged=True, t_converge_s=noisy, max_abs_tilt_deg=np.float64(12.3456789012),
+                   rms_tilt_deg_after_10s=float("nan"), saturation_fraction=1 / 3,
+                   randomised={"mass_factor": 0.1 + 0.2})  # fmt: skip
+    result = {"chunk": 0, "indices": [0], "params": [{"friction": grid}], "summaries": [summary]}
+    text = io.StringIO()
+    writer = csv.DictWriter(text, fieldnames=sweep.COLUMNS)
+    writer.writeheader()
+    writer.writerows(sweep._rows(result))
+    (row,) = csv.DictReader(io.StringIO(text.getvalue()))
+    assert (row["t_converge_s"], row["friction"], row["randomised"]) == ("1.898", "0.1", "mass_factor=0.3")
+    assert row["max_abs_tilt_deg"] == "12.3456789012"  # a measured value's 12 digits, all kept
+    assert float(row["saturation_fraction"]) == pytest.approx(1 / 3, rel=1e-12)
+    assert (row["rms_tilt_deg_after_10s"], row["converged"], row["final_speed_m_s"]) == ("nan", "True", "")
+    for cell in row.values():
+        digits = re.fullmatch(r"-?(\d+)\.?(\d*)(?:e[-+]\d+)?", cell)
+        assert digits is None or len((digits[1] + digits[2]).lstrip("0")) <= 15, cell
 
 
 def test_an_unknown_executor_is_refused():

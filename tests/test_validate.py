@@ -4,6 +4,7 @@ import dataclasses
 import hashlib
 import json
 import math
+import re
 import sys
 
 import pytest
@@ -60,6 +61,23 @@ def test_quick_suite_passes_and_writes_the_report(quick_report):
         case = next(c for c in report["cases"] if c["controller"] == controller)
         summary = read_log(log).summary
         assert summary["status"] == "ok" and summary["t_converge_s"] == case["plants"][plant]["t_converge_s"]
+
+
+def test_the_table_and_report_md_give_each_column_with_its_unit(quick_report):
+    _, out = quick_report
+    report, md = json.loads((out / "report.json").read_text()), (out / "report.md").read_text()
+    terminal = validate.table(report)  # as `wipmj validate` prints it
+    columns = terminal.splitlines()[0].split()
+    # By hand, from the summary keys each column shows (max_abs_tilt_deg, rms_heading_err_rad_after_10s, ...).
+    units = {"t_conv": "s", "max_a": "deg", "rms_a10": "deg", "rms_h10": "rad", "peak_tau": "N m", "sat%": "%",
+             "gap_a_rms": "deg", "gap_v_rms": "m/s", "diverge": "s"}  # fmt: skip
+    assert set(units) < set(columns) and len(columns) == 14
+    for column in columns:
+        unit = f" [{units[column]}]" if column in units else ""
+        assert f"\n- `{column}`{unit}: " in md, column
+        assert re.search(rf"^  {re.escape(column + unit)}  +\S", terminal, re.M), column
+    assert md.index("- `max_a` [deg]") > md.index(columns[0])  # under the table
+    assert terminal.splitlines()[-1].startswith(f"{report['n_cases']}/{report['n_cases']} cases passed")
 
 
 def test_existing_report_is_not_overwritten(quick_report, capsys):

@@ -4,9 +4,11 @@ from __future__ import annotations
 
 import contextlib
 import fcntl
+import hashlib
 import json
 import math
 import os
+import re
 import stat
 import tempfile
 from pathlib import Path
@@ -126,6 +128,17 @@ def save_figure(fig, path, dpi: int) -> None:
     """Atomic PNG of a matplotlib figure (a full disk leaves no empty or partial PNG)."""
     with atomic(path, binary=True) as f:
         fig.savefig(f, format="png", dpi=dpi)
+
+
+_UNSAFE = re.compile(r"[^A-Za-z0-9_.@+-]+")
+
+
+def file_safe(name: str) -> str:
+    """name as a file name on any system: letters, digits and _ . @ + - stay, every other run
+    (':', '/', spaces) becomes '_'. Then two names could read the same, so a changed name gets a
+    short hash of the original: pd_balancer.py:PDBalancer -> pd_balancer.py_PDBalancer-<6 hex>."""
+    safe = _UNSAFE.sub("_", name).strip("._-") or "_"
+    return safe if safe == name else f"{safe}-{hashlib.sha256(name.encode()).hexdigest()[:6]}"
 
 
 def _finite(o):

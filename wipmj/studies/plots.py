@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import matplotlib
@@ -10,60 +11,203 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from matplotlib.lines import Line2D  # noqa: E402
 
 from wipmj.loop.episode import Episode  # noqa: E402
 from wipmj.output import save_figure  # noqa: E402
 
+PLANT_COLORS = {"mujoco": "tab:blue", "full": "tab:orange", "paper": "tab:green"}
+# Overlaid episodes often coincide (MuJoCo and the full model agree to ~0.002 deg): each later one is
+# thinner, dashed and drawn above the one before, so a wider line still shows at the edges and in the gaps.
+OVERLAY = (
+    {"lw": 3.4, "ls": "-", "alpha": 0.6, "zorder": 2.0},
+    {"lw": 1.6, "ls": "--", "zorder": 2.1},
+    {"lw": 1.3, "ls": ":", "zorder": 2.2},
+    {"lw": 1.0, "ls": "-.", "zorder": 2.3},
+)
+SINGLE = {"lw": 1.2, "ls": "-", "zorder": 2.0}
+RIGHT_WHEEL = {"marker": "x", "ms": 4}  # marks the right wheel's (or tau1's) line: dashes already tell plants apart
+SPREAD_RAW = 10.0  # states without a true value share a raw axis when their peaks are within this factor
 
-def plot_episodes(episodes: list[Episode], labels: list[str], path: str | Path, title: str = "") -> None:
-    """Write a 4x2 PNG: Fig. 2 panels, Fig. 3 panels and heading, one line per episode."""
-    fig, axes = plt.subplots(4, 2, figsize=(12, 11), sharex=True)
-    (a_tilt, a_rate), (a_v, a_s), (a_tau, a_est), (a_head, a_herr) = axes
-    for ep, label in zip(episodes, labels):
-        t = ep.t
-        line = a_tilt.plot(t, np.degrees(ep.truth[:, 2]), label=label)[0]
-        color = line.get_color()
-        if len(episodes) == 1:
-            a_tilt.plot(t, np.degrees(ep.estimate[:, 2]), ":", color="k", lw=0.8, label="estimate")
-            a_tilt.plot(t, np.degrees(ep.reference[:, 3]), "--", color="grey", lw=0.8, label="reference")
-        a_rate.plot(t, np.degrees(ep.truth[:, 5]), color=color)
-        a_v.plot(t, ep.truth[:, 4], color=color)
-        a_s.plot(t, ep.truth[:, 1], color=color)
-        a_tau.plot(t, ep.tau_wheels[:, 0], color=color, lw=1.0)
-        a_tau.plot(t, ep.tau_wheels[:, 1], "--", color=color, lw=1.0)
-        if ep.estimates.shape[1]:
-            x0 = ep.estimates[0]
-            safe = np.where(np.abs(x0) > 1e-12, x0, 1.0)
-            if len(episodes) == 1:
-                for i, name in enumerate(ep.estimate_names):
-                    a_est.plot(t, ep.estimates[:, i] / safe[i], lw=0.9, label=name)
-                a_est.legend(fontsize=7, ncol=2)
-            else:
-                a_est.plot(t, ep.estimates / safe, color=color, lw=0.8)
-        a_head.plot(t, ep.truth[:, 0], color=color)
-        a_herr.plot(t, ep.truth[:, 0] - ep.reference[:, 0], color=color)
-    if episodes:
-        a_head.plot(episodes[0].t, episodes[0].reference[:, 0], "--", color="grey", lw=0.8, label="theta_d")
-        a_head.legend(loc="upper left", fontsize=8)
-    a_tilt.legend(fontsize=8)
-    for ax, ylabel in [
-        (a_tilt, "tilt alpha [deg]"),
-        (a_rate, "tilt rate [deg/s]"),
-        (a_v, "forward velocity v [m/s]"),
-        (a_s, "displacement s [m]"),
-        (a_tau, "wheel torque [N m]\n(solid left, dashed right)"),
-        (a_est, "estimates / initial value"),
-        (a_head, "heading theta [rad]"),
-        (a_herr, "heading error [rad]"),
-    ]:
-        ax.set_ylabel(ylabel)
-        ax.grid(alpha=0.3)
-    for ax in axes[-1]:
-        ax.set_xlabel("time [s]")
-    fig.suptitle(title or "Fig. 2 (tilt, rate, velocity, displacement) and Fig. 3 (inputs, estimates) layout")
-    fig.tight_layout()
+
+def context(plant, ctrl) -> dict:
+    """plot_episodes' keyword arguments for episodes of this plant and controller: the wheel torque
+    limit of the robot's MJCF (the mixer's tau_max) and what each controller state estimates."""
+    from wipmj import assembly
+
+    truth = assembly.true_estimates(ctrl)
+    return {"tau_max": float(plant.params.tau_max), "true_values": dict(zip(ctrl.state_names, truth))}
+
+
+def plot_episodes(episodes: list[Episode], labels: list[str], path: str | Path, title: str = "", **options) -> None:
+    """Write episode_figure(episodes, labels, title, **options) as a PNG."""
+    fig = episode_figure(episodes, labels, title, **options)
     save_figure(fig, path, 90)
     plt.close(fig)
+
+
+def _styles(labels: list[str]) -> list[dict]:
+    if len(labels) == 1:
+        return [{**SINGLE, "color": PLANT_COLORS.get(labels[0], "C0")}]
+    return [{**OVERLAY[i % len(OVERLAY)], "color": PLANT_COLORS.get(label, f"C{i}")} for i, label in enumerate(labels)]
+
+
+def _marks(ep: Episode) -> dict:
+    return {**RIGHT_WHEEL, "markevery": max(1, ep.n // 25)}
+
+
+def _known(value) -> bool:
+    return value is not None and math.isfinite(value) and value != 0.0
+
+
+def episode_figure(
+    episodes: list[Episode],
+    labels: list[str],
+    title: str = "",
+    tau_max: float | None = None,
+    true_values: dict[str, float | None] | None = None,
+):
+    """The figure: Fig. 2 panels, wheel torques (with +-tau_max when given), the controller's state
+    (each estimate over its true value where true_values knows it, else raw: _raw), heading; one line per
+    episode. A controller without state gets its commanded generalized torques instead: no empty panel."""
+    styles = _styles(labels)
+    truth = true_values or {}
+    names = list(dict.fromkeys(n for ep in episodes for n in ep.estimate_names))
+    known = [n for n in names if _known(truth.get(n))]
+    unknown = [n for n in names if n not in known]
+    state_panels = [p for p, ns in (("ratio", known), ("raw", unknown)) if ns] or ["generalized"]
+    kinds = ["tilt", "rate", "v", "s", "tau", state_panels[0], "heading", "heading_err", *state_panels[1:]]
+    rows = math.ceil(len(kinds) / 2)
+    fig, grid = plt.subplots(rows, 2, figsize=(12, 2.75 * rows), sharex=True, squeeze=False)
+    cells = list(grid.flat)
+    for ax in cells[len(kinds) :]:  # no empty panel: the cell above shows the time axis instead
+        fig.delaxes(ax)
+        cells[cells.index(ax) - 2].xaxis.set_tick_params(labelbottom=True)
+    ax = dict(zip(kinds, cells))
+    for ep, label, style in zip(episodes, labels, styles):
+        t = ep.t
+        ax["tilt"].plot(t, np.degrees(ep.truth[:, 2]), label=label, **style)
+        if len(episodes) == 1:
+            ax["tilt"].plot(t, np.degrees(ep.estimate[:, 2]), ":", color="k", lw=0.8, label="estimate", zorder=3)
+            ax["tilt"].plot(t, np.degrees(ep.reference[:, 3]), "--", color="grey", lw=0.8, label="reference", zorder=3)
+        ax["rate"].plot(t, np.degrees(ep.truth[:, 5]), **style)
+        ax["v"].plot(t, ep.truth[:, 4], **style)
+        ax["s"].plot(t, ep.truth[:, 1], **style)
+        ax["tau"].plot(t, ep.tau_wheels[:, 0], **style)
+        ax["tau"].plot(t, ep.tau_wheels[:, 1], **style, **_marks(ep))
+        ax["heading"].plot(t, ep.truth[:, 0], **style)
+        ax["heading_err"].plot(t, ep.truth[:, 0] - ep.reference[:, 0], **style)
+    if tau_max is not None:
+        for sign in (1, -1):
+            ax["tau"].axhline(sign * tau_max, color="k", ls="--", lw=0.9, zorder=1,
+                              label=f"±τmax = {tau_max:g} N m (wheel limit)" if sign > 0 else None)  # fmt: skip
+        ax["tau"].legend(fontsize=7, loc="upper right")
+    if "ratio" in ax:
+        _ratios(ax["ratio"], episodes, styles, labels, known, truth)
+    if "raw" in ax:
+        _raw(ax["raw"], episodes, styles, labels, unknown)
+    if "generalized" in ax:
+        _generalized(ax["generalized"], episodes, styles)
+    if episodes:
+        ax["heading"].plot(episodes[0].t, episodes[0].reference[:, 0], "--", color="grey", lw=0.8, label="theta_d",
+                           zorder=3)  # fmt: skip
+        ax["heading"].legend(loc="upper left", fontsize=8)
+        ax["tilt"].legend(fontsize=8, title=_overlay_note(labels), title_fontsize=7)
+    ylabels = {
+        "tilt": "tilt alpha [deg]",
+        "rate": "tilt rate [deg/s]",
+        "v": "forward velocity v [m/s]",
+        "s": "displacement s [m]",
+        "tau": "wheel torque [N m]\n(plain: left, x: right)",
+        "heading": "heading theta [rad]",
+        "heading_err": "heading error [rad]",
+    }
+    for kind, a in ax.items():
+        if kind in ylabels:
+            a.set_ylabel(ylabels[kind])
+        a.grid(alpha=0.3)
+    for kind in kinds[-2:]:
+        ax[kind].set_xlabel("time [s]")
+    fig.suptitle(title or "Fig. 2 (tilt, rate, velocity, displacement) and Fig. 3 (inputs, estimates) layout")
+    fig.tight_layout()
+    return fig
+
+
+def _overlay_note(labels: list[str]) -> str | None:
+    if len(labels) < 2:
+        return None
+    return "wide line under dashed ones:\nwhere they coincide both show"
+
+
+def _columns(ep: Episode, name: str):
+    return ep.estimates[:, ep.estimate_names.index(name)] if name in ep.estimate_names else None
+
+
+def _state_legend(a, episodes, styles, labels, names, extra=(), title=None) -> None:
+    """Colour: the state; line style: the episode (plant), as in the other panels."""
+    handles = [Line2D([], [], color=f"C{j}", lw=1.5, label=n) for j, n in enumerate(names)]
+    if len(episodes) > 1:
+        handles += [Line2D([], [], **{**s, "color": "k", "alpha": 0.7}, label=lab) for s, lab in zip(styles, labels)]
+    a.legend(handles=[*handles, *extra], fontsize=6.5, ncol=3 if len(handles) > 8 else 2, loc="best",
+             title=title, title_fontsize=6.5)  # fmt: skip
+
+
+def _state_style(style: dict, j: int, single: bool) -> dict:
+    return {**style, "color": f"C{j}", **({"lw": 1.0} if single else {})}
+
+
+def _ratios(a, episodes, styles, labels, names, truth) -> None:
+    """Each state over its true value: the backstepping estimates span ~0.1 ... 255 raw, ~0.5 ... 2 so."""
+    for ep, style in zip(episodes, styles):
+        for j, n in enumerate(names):
+            x = _columns(ep, n)
+            if x is not None:
+                a.plot(ep.t, x / truth[n], **_state_style(style, j, len(episodes) == 1))
+    true_line = a.axhline(1.0, color="grey", ls="-", lw=2.0, alpha=0.4, zorder=1, label="true value")
+    # Ratios that coincide (several backstepping estimates stay at their initial 0.5) hide each other:
+    # the legend gives where each ends.
+    first = episodes[0] if episodes else None
+    ends = [x[-1] / truth[n] if first and (x := _columns(first, n)) is not None and len(x) else math.nan for n in names]
+    shown = [f"{n}: {end:.2f}" for n, end in zip(names, ends)]
+    where = f" on {labels[0]}" if len(episodes) > 1 else ""
+    _state_legend(a, episodes, styles, labels, shown, [true_line], title=f"state: its ratio at the end{where}")
+    a.set_ylabel("controller state / its true value\n(1: the true value)")
+
+
+def _raw(a, episodes, styles, labels, names) -> None:
+    """States without a true value: raw, on their own axis; each over its peak |value| (shown in the
+    legend) when their scales differ by more than SPREAD_RAW, so a small one is not a flat line at 0."""
+    peaks = {}
+    for n in names:
+        cols = [np.abs(x) for ep in episodes if (x := _columns(ep, n)) is not None and len(x)]
+        finite = [float(np.nanmax(c)) for c in cols if np.isfinite(c).any()]
+        peaks[n] = max(finite, default=0.0)
+    nonzero = [p for p in peaks.values() if p > 0]
+    scaled = bool(nonzero) and max(nonzero) > SPREAD_RAW * min(nonzero)
+    for ep, style in zip(episodes, styles):
+        for j, n in enumerate(names):
+            x = _columns(ep, n)
+            if x is not None:
+                scale = peaks[n] if scaled and peaks[n] > 0 else 1.0
+                a.plot(ep.t, x / scale, **_state_style(style, j, len(episodes) == 1))
+    shown = [f"{n} (peak {peaks[n]:.3g})" for n in names] if scaled else names
+    _state_legend(a, episodes, styles, labels, shown)
+    a.set_ylabel(
+        "controller state / its peak |value|\n(no true value known)"
+        if scaled
+        else "controller state, raw\n(no true value known)"
+    )
+
+
+def _generalized(a, episodes, styles) -> None:
+    """The commanded generalized torques (the controller has no state to show): tau2 on the left axis,
+    tau1 (marked x) on its own right axis, as their scales differ."""
+    right = a.twinx()
+    for ep, style in zip(episodes, styles):
+        a.plot(ep.t, ep.tau_generalized[:, 1], **style)
+        right.plot(ep.t, ep.tau_generalized[:, 0], **style, **_marks(ep))
+    a.set_ylabel("commanded forward tau2 [N]\n(plain, left axis)")
+    right.set_ylabel("commanded yaw tau1 [N m]\n(x, right axis)")
 
 
 def plot_gaps(report: dict, path: str | Path) -> None:

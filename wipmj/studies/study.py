@@ -6,7 +6,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from wipmj.output import write_json, write_text
+from wipmj.output import file_safe, write_json, write_text
 
 
 def forget_episodes(out: Path) -> None:
@@ -29,13 +29,27 @@ def validate(suite: str, out: Path, *, progress=sys.stderr, **options) -> dict:
         eps = [(p, episodes.get(f"{case['name']}/{p}")) for p in PLANTS]
         eps = [(p, e) for p, e in eps if e is not None]
         if eps:
-            name = case["name"].replace("/", "__") + ".png"
+            name = file_safe(case["name"].replace("/", "__")) + ".png"  # a plugin's FILE.py:NAME holds ':'
             plot_episodes([e for _, e in eps], [p for p, _ in eps], figures / name,
-                          title=f"{case['name']}: MuJoCo vs analytic plants")  # fmt: skip
+                          title=f"{case['name']}: MuJoCo vs analytic plants",
+                          **_figure_context(case, options.get("model")))  # fmt: skip
             case["figure"] = f"figures/{name}"
     plot_gaps(report, out / "gaps.png")
     _write(out, report, suites.markdown(report))
     return report
+
+
+def _figure_context(case: dict, model) -> dict:
+    """plots.context of a case: its torque limit and true values, from the MuJoCo plant and the
+    controller the case's episodes were built from (as assembly.build makes them)."""
+    from wipmj import catalog
+    from wipmj.robot import plants
+    from wipmj.studies import plots
+    from wipmj.studies import validate as suites
+
+    sc = suites.load_scenario(case["scenario"])
+    plant = plants.make_plant("mujoco", suites.case_model(case["scenario"], model), sc)
+    return plots.context(plant, catalog.make_controller(case["controller"], plant.params, sc.controller))
 
 
 def claims(out: Path, *, progress=sys.stderr, **options) -> dict:

@@ -186,19 +186,29 @@ def wilson(successes: int, n: int) -> tuple[float, float]:
     return (float(ci.low), float(ci.high))
 
 
+def clean(v):
+    """A float as written to the CSV: rounded to 12 significant digits, so csv writes the shortest text
+    that reads back as that (1.898, not 1.8980000000000001). The noise it drops is floating-point error
+    of how a value was computed (a time on the step grid as k * dt = 1898 * 0.001, a grid point from
+    linspace), in the last 3-4 of a double's ~16 digits; nothing this simulator measures resolves 1e-12
+    relative. Other values pass unchanged."""
+    if isinstance(v, float) and math.isfinite(v):
+        return float(f"{v:.12g}")
+    return v
+
+
 def _rows(result: dict) -> list[dict]:
     rows = []
     for i, p, s in zip(result["indices"], result["params"], result["summaries"]):
         full = {**{k: "" for k in batch.VARIABLES}, **p}
-        rows.append(
-            {
-                "index": i,
-                "chunk": result["chunk"],
-                **full,
-                **{k: s.get(k) for k in COLUMNS[2 + len(batch.VARIABLES) : -1]},
-                "randomised": ";".join(f"{k}={v:.6g}" for k, v in (s.get("randomised") or {}).items()),
-            }  # fmt: skip
-        )
+        row = {
+            "index": i,
+            "chunk": result["chunk"],
+            **full,
+            **{k: s.get(k) for k in COLUMNS[2 + len(batch.VARIABLES) : -1]},
+            "randomised": ";".join(f"{k}={clean(float(v))!r}" for k, v in (s.get("randomised") or {}).items()),
+        }
+        rows.append({k: clean(v) for k, v in row.items()})
     return rows
 
 

@@ -501,8 +501,39 @@ def _fmt(v, spec=".2f", none="-"):
     return none if v is None or (isinstance(v, float) and math.isnan(v)) else format(v, spec)
 
 
-def table(report: dict) -> str:
-    """One row per case and plant: the figures and the analytic-vs-physics gap, with pass/fail."""
+# What each column of table() holds, with its unit: under the table in the terminal and in report.md.
+COLUMNS = (
+    ("case", "", "scenario/controller"),
+    ("plant", "", "mujoco (contact physics), full (our rigid-body model) or paper (the paper's model)"),
+    ("status", "", "how the episode ended: ok, fell, diverged, error or interrupted"),
+    ("conv", "", f"converged: within |alpha| < {metrics.TILT_TOL_DEG:g} deg and |theta - theta_d| < "
+     f"{metrics.HEADING_TOL_RAD:g} rad from t_conv <= {metrics.CONVERGE_BY_S:g} s to the end"),
+    ("t_conv", "s", "time from which it stays within the tolerances"),
+    ("max_a", "deg", "largest |tilt alpha|"),
+    ("rms_a10", "deg", "RMS tilt alpha after t = 10 s"),
+    ("rms_h10", "rad", "RMS heading error theta - theta_d after t = 10 s"),
+    ("peak_tau", "N m", "largest |wheel torque|"),
+    ("sat%", "%", "steps with a wheel at its torque limit (or held below the command by its motor)"),
+    ("gap_a_rms", "deg", "RMS tilt gap, MuJoCo minus this plant, over the episode"),
+    ("gap_v_rms", "m/s", "RMS forward-speed gap, MuJoCo minus this plant"),
+    ("diverge", "s", "first time a gap exceeds its bound ({alpha_deg:g} deg in alpha, {theta_rad:g} rad in theta, "
+     "{v_m_s:g} m/s in v; '-': never)".format(**compare.DIVERGENCE_BOUNDS)),
+    ("result", "", "pass / FAIL of this row's checks (ERROR: an episode raised)"),
+)  # fmt: skip
+
+
+def legend(markdown: bool = False) -> str:
+    """The columns of table() with their units, as text lines or a Markdown list."""
+    rows = [(name, f" [{unit}]" if unit else "", meaning) for name, unit, meaning in COLUMNS]
+    if markdown:
+        return "\n".join(f"- `{name}`{unit}: {meaning}" for name, unit, meaning in rows)
+    width = max(len(name) + len(unit) for name, unit, _ in rows)
+    return "\n".join(f"  {name + unit:{width}s}  {meaning}" for name, unit, meaning in rows)
+
+
+def table(report: dict, with_legend: bool = True) -> str:
+    """One row per case and plant: the figures and the analytic-vs-physics gap, with pass/fail, then
+    (with_legend) what each column holds and its unit; the verdict's line last."""
     head = (
         f"{'case':40s} {'plant':7s} {'status':9s} {'conv':4s} {'t_conv':>6s} {'max_a':>6s} {'rms_a10':>7s} "
         f"{'rms_h10':>8s} {'peak_tau':>8s} {'sat%':>5s} {'gap_a_rms':>9s} {'gap_v_rms':>9s} {'diverge':>7s}  result"
@@ -524,6 +555,8 @@ def table(report: dict) -> str:
                 f"{_fmt(g.get('rms_alpha_deg'), '.4f'):>9s} {_fmt(g.get('rms_v_m_s'), '.4f'):>9s} "
                 f"{_fmt(g.get('divergence_time_s')):>7s}  {result}"
             )
+    if with_legend:
+        lines += ["-" * len(head), "columns:", legend()]
     lines.append(
         f"{report['n_cases'] - report['n_failed']}/{report['n_cases']} cases passed "
         f"({report['elapsed_s']:.0f} s); gap = MuJoCo minus analytic plant, RMS over the episode"
@@ -570,8 +603,12 @@ def markdown(report: dict) -> str:
         "![gaps](gaps.png)",
         "",
         "```",
-        table(report),
+        table(report, with_legend=False),
         "```",
+        "",
+        "Columns:",
+        "",
+        legend(markdown=True),
         "",
     ]
     side_by_side = by_controller(report)
