@@ -37,6 +37,8 @@ __all__ = [
     "load_robot",
     "robots",
     "load_scenario",
+    "Linearization",
+    "linearize",
     "make_controller",
     "run",
     "scenarios",
@@ -146,6 +148,52 @@ def _buildable(controller, what: str) -> str | Any:
     if not callable(controller):
         plugins.build(controller, None)  # raises its one-line PluginError
     return controller
+
+
+@dataclasses.dataclass(frozen=True)
+class Linearization:
+    """The full model about upright rest, as two decoupled linear subsystems (docs/api.md).
+
+    Attributes
+    ----------
+    A_forward, B_forward : x = [alpha rad, alpha_dot rad/s, v m/s], u = tau2 [N], dx/dt = A x + B u
+    A_heading, B_heading : x = [theta rad, omega rad/s], u = tau1 [N m]
+    rate_hz : the control rate of the discrete pairs (None: none)
+    Ad_forward, Bd_forward, Ad_heading, Bd_heading : x[k+1] = Ad x[k] + Bd u[k], the torque held over
+        a control period (zero-order hold); None without a rate
+    The wheel torques of (tau1, tau2) are tau_l, tau_r = R tau2 / 2 -/+ R tau1 / D (robot.params).
+    """
+
+    A_forward: np.ndarray
+    B_forward: np.ndarray
+    A_heading: np.ndarray
+    B_heading: np.ndarray
+    rate_hz: float | None = None
+    Ad_forward: np.ndarray | None = None
+    Bd_forward: np.ndarray | None = None
+    Ad_heading: np.ndarray | None = None
+    Bd_heading: np.ndarray | None = None
+
+
+def linearize(robot: Robot | Any = None, rate_hz: float | None = None) -> Linearization:
+    """The robot's full model (hinge friction and wheel armature included) linearised about upright
+    rest, continuous and, with a control rate [Hz], discrete: the model the built-in lqr, mpc, mrac
+    and pid-cascade are designed on (wipmj/robot/linear.py; checked against MuJoCo's own
+    finite-difference linearisation in tests/test_linear.py). robot: a Robot (load_robot), or the
+    WipParams a controller's factory is given; default the built-in robot."""
+    from wipmj.robot import linear
+
+    if rate_hz is not None and not (isinstance(rate_hz, int | float) and 0 < rate_hz < float("inf")):
+        raise ValueError(f"rate_hz {rate_hz!r}: expected a control rate in Hz > 0, or None")
+    p = robot.params if isinstance(robot, Robot) else robot if robot is not None else load_robot().params
+    if not hasattr(p, "m11_upright"):
+        raise TypeError(f"robot: expected a Robot (api.load_robot) or WipParams, got {type(robot).__name__}")
+    (Af, Bf), (Ah, Bh) = linear.forward_tilt(p), linear.heading(p)
+    if rate_hz is None:
+        return Linearization(Af, Bf, Ah, Bh)
+    dt = 1.0 / rate_hz
+    return Linearization(Af, Bf, Ah, Bh, float(rate_hz), *linear.zero_order_hold(Af, Bf, dt),
+                         *linear.zero_order_hold(Ah, Bh, dt))  # fmt: skip
 
 
 @dataclasses.dataclass

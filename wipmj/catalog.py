@@ -4,15 +4,13 @@ from __future__ import annotations
 
 import dataclasses
 
-import numpy as np
-
 from controllers import AdaptiveBackstepping, BacksteppingConfig, Lqr
 from controllers.mpc import Mpc
 from controllers.mrac import Mrac
 from controllers.pid_cascade import PidCascade
 from controllers.sliding_mode import SlidingMode
 from controllers.speed_loop import SpeedLoop
-from wipmj.robot import analytic
+from wipmj.robot import linear
 from wipmj.robot.model import WipParams
 
 DESCRIPTIONS = {
@@ -41,19 +39,9 @@ VARIANTS = {
 CONTROLLERS = tuple(DESCRIPTIONS)
 
 
-def linearise_forward_tilt(p: WipParams) -> tuple[np.ndarray, np.ndarray]:
-    """(A, B) of x = [alpha, alpha_dot, v], u = tau2 (forward force) for the full model at rest, upright."""
-
-    def f(x, u):
-        z, zd = np.array([0.0, 0.0, x[0]]), np.array([0.0, x[2], x[1]])
-        acc = analytic.accel(p, z, zd, np.array([0.5 * p.R * u, 0.5 * p.R * u]), "full")
-        return np.array([x[1], acc[2], acc[1]])
-
-    h = 1e-6
-    x0 = np.zeros(3)
-    A = np.column_stack([(f(x0 + h * e, 0.0) - f(x0 - h * e, 0.0)) / (2 * h) for e in np.eye(3)])
-    B = ((f(x0, h) - f(x0, -h)) / (2 * h)).reshape(3, 1)
-    return A, B
+# (A, B) of x = [alpha, alpha_dot, v], u = tau2 [N] for the full model at upright rest (the LQR's,
+# PID cascade's, MRAC's and MPC's design model; api.linearize gives it, and the heading's, to users).
+linearise_forward_tilt = linear.forward_tilt
 
 
 def name_problem(name: str) -> str | None:
