@@ -151,3 +151,18 @@ def test_no_figure_file_name_holds_a_colon_for_a_plugin_controller(tmp_path):
     written = [p.name for p in out.rglob("*")]
     assert all(not re.search(r"[:\s]", name) for name in written), written
     assert f"]({case['figure']})" in (out / "report.md").read_text()
+
+
+def test_run_plot_draws_the_torque_limit_and_the_estimates_over_their_true_values(monkeypatch, tmp_path):
+    from wipmj.cli import main
+
+    figures = []
+    monkeypatch.setattr(plots, "save_figure", lambda fig, path, dpi: figures.append(fig))
+    main(["run", "paper", "--plant", "full", "--duration", "1", "--plot", str(tmp_path / "f.png"), "--quiet"])
+    (fig,) = figures
+    axes = {ax.get_ylabel(): ax for ax in fig.axes}
+    tau = panel(axes, "wheel torque")
+    flat = [ln for ln in tau.get_lines() if ln not in curves(tau)]
+    limit = plants.make_plant("full").params.tau_max
+    assert sorted(float(ln.get_ydata()[0]) for ln in flat) == pytest.approx([-limit, limit])
+    assert "its true value" in panel(axes, "controller state").get_ylabel()

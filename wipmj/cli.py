@@ -173,9 +173,10 @@ def cmd_run(args) -> int:
     if json_path:
         write_json(json_path, summary)
     if plot_path:
-        from wipmj.studies.plots import plot_episodes
+        from wipmj.studies import plots
 
-        plot_episodes([ep], [f"{args.plant}"], plot_path, title=f"{sc.name}: {args.controller} on {args.plant}")
+        title = f"{sc.name}: {args.controller} on {args.plant}"
+        plots.plot_episodes([ep], [f"{args.plant}"], plot_path, title=title, **plots.context(plant, ctrl))
         print(f"figure: {plot_path}")
     if interrupted:
         from wipmj.loop import runner

@@ -98,7 +98,8 @@ class Running:
         n, acc = self.n, self.acc
         t_c = None
         if ep.status == "ok" and n and acc[A_LAST_IN]:
-            t_c = (int(acc[A_LAST_OUT]) + 1) * self.dt if acc[A_LAST_OUT] >= 0 else 0.0
+            # on the step grid, without k * dt's float noise (1898 * 0.001 = 1.8980000000000001)
+            t_c = round((int(acc[A_LAST_OUT]) + 1) * self.dt, 9) if acc[A_LAST_OUT] >= 0 else 0.0
 
         def rms(sq, count):
             return math.sqrt(sq / count) if count else float("nan")
