@@ -178,7 +178,11 @@ def test_a_controller_that_raises_ends_the_episode_there_with_the_reason(engine_
     sc = scenario.replace_duration(scenario.load("paper"), 0.3)
     ep = run_episode(plants.make_plant("full", None, sc), _Raises(), sc, engine=engine_name)
     assert (ep.status, ep.n) == ("error", 100) and ep.t_end_s == pytest.approx(0.1)
-    assert ep.error == "raises at t = 0.100 s: RuntimeError: sensor fusion lost"
+    import inspect
+
+    lines, first = inspect.getsourcelines(_Raises.output)
+    line = first + next(i for i, text in enumerate(lines) if "raise RuntimeError" in text)
+    assert ep.error == f"raises at t = 0.100 s: RuntimeError: sensor fusion lost ({__file__}:{line})"  # the user's line
 
 
 def _softer(cls):
