@@ -1,5 +1,6 @@
 """Bad input, tried systematically (hypothesis): one-line errors and exit code 2, never a traceback."""
 
+import contextlib
 import io
 import json
 import string
@@ -144,12 +145,18 @@ words = st.one_of(
 )
 
 
+@pytest.fixture(scope="module")
+def scratch(tmp_path_factory):
+    """Where generated command lines run: `--mcap backstepping` writes a file named backstepping."""
+    return tmp_path_factory.mktemp("cwd")
+
+
 @FAST
 @given(
     cmd=st.sampled_from(["run", "model-check", "inspect", "replay", "validate", "sweep", "bench", "fly"]),
     rest=st.lists(st.one_of(options, words), max_size=5),
 )
-def test_generated_command_lines(cmd, rest, capsys):
+def test_generated_command_lines(cmd, rest, capsys, scratch):
     argv = [cmd, *rest]
     if cmd == "run":
         argv += ["--duration", "0.01"] if "--duration" not in rest else []
@@ -158,7 +165,8 @@ def test_generated_command_lines(cmd, rest, capsys):
     if cmd in ("validate", "sweep", "bench"):
         argv += ["--jobs", "0"] if cmd != "bench" else ["--repeats", "0"]  # only their input checks run
     try:
-        code = main(argv)
+        with contextlib.chdir(scratch):  # never into the checkout
+            code = main(argv)
     except SystemExit as exc:  # argparse: usage errors exit 2, --help 0
         code = exc.code
     assert code in (0, 1, 2)
