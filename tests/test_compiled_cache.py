@@ -155,3 +155,17 @@ def test_a_study_that_compiles_says_so_once_for_all_its_workers(tmp_path):
     assert r.returncode in (0, 1), r.stderr  # 0.3 s is too short for the claims: 1
     assert r.stderr.count("wipmj: compiling the simulation engine") == 1
     assert r.stderr.startswith("wipmj: compiling the simulation engine")
+
+
+@pytest.mark.slow
+def test_a_second_checkout_of_the_same_sources_says_it_compiles(tmp_path):
+    """numba keys its index by the source file's path: a fresh clone elsewhere compiles again, and says so,
+    though the cache directory (keyed by the sources' digest) already holds the first one's."""
+    env = {"NUMBA_CACHE_DIR": str(tmp_path / "cache")}
+    for name in ("one", "two"):
+        for package in ("wipmj", "controllers", "models"):
+            shutil.copytree(TOP / package, tmp_path / name / package, ignore=shutil.ignore_patterns("__pycache__"),
+                            symlinks=True)  # fmt: skip
+        r = _python(FIRST_TAU1, tmp_path, PYTHONPATH=str(tmp_path / name), **env)
+        assert r.returncode == 0, r.stderr
+        assert r.stderr.count("wipmj: compiling the simulation engine") == 1, name
