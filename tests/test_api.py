@@ -118,7 +118,7 @@ def test_batch_run_builds_a_named_or_given_class_per_variant_and_refuses_an_obje
     [
         ("examples/pd_balancer.py", r"needs the name of its class or factory: examples/pd_balancer.py:NAME"),
         ("nowhere.py:Pd", "plugin file not found: nowhere.py"),
-        (f"{PD_FILE}:Nothing", "has no 'Nothing'"),
+        (f"{PD_FILE}:Nothing", "has no 'Nothing'; it has PdBalancer"),
         ("pid", "unknown controller 'pid'; available: backstepping.*FILE.py:NAME or package.module:NAME"),
         (42, "a int object is not a controller"),
     ],

@@ -48,7 +48,10 @@ def find(spec: str):
         ) from None
     factory = getattr(module, name, None)
     if factory is None:
-        raise PluginError(f"controller plugin {spec!r}: {target} has no {name!r}")
+        here = sorted(n for n, v in vars(module).items() if callable(v) and not n.startswith("_")
+                      and getattr(v, "__module__", None) == module.__name__)  # fmt: skip
+        has = f"; it has {', '.join(here)}" if here else "; it defines no class or function"
+        raise PluginError(f"controller plugin {spec!r}: {target} has no {name!r}{has}")
     return factory
 
 
