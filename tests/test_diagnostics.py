@@ -122,3 +122,13 @@ def test_a_result_prints_short_and_the_api_lists_only_its_own_names():
     assert len(text) < 300 and "array(" not in text and "500 samples" in text
     assert dir(api) == sorted(api.__all__) and "np" not in dir(api)
     assert np.isfinite(result.tilt_deg).all()
+
+
+def test_a_sweep_whose_controller_raises_says_where(plugin, tmp_path, capsys):
+    argv = ["sweep", "paper", "--controller", f"{plugin}:Raises", "--n", "2", "--jobs", "1", "--out",
+            str(tmp_path / "s"), "--quiet"]  # fmt: skip
+    main(argv)
+    err = capsys.readouterr().err
+    assert "2 episodes ended in an error" in err and f"({plugin}:20)" in err and "--traceback" in err
+    main([*argv, "--force", "--traceback"])
+    assert f'File "{plugin}", line 20, in output' in capsys.readouterr().err

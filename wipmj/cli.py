@@ -465,20 +465,15 @@ def cmd_sweep(args) -> int:
     sweep.robustness_map(out / "episodes.csv", varied, out / "robustness.png")
     worst_dir = out / "worst"
     worst_dir.mkdir(exist_ok=True)
-    traces = []
+    traces, failed = [], None  # failed: the first worst episode that ended in an error, re-run alone
     for row in sweep.worst(out / "episodes.csv", args.worst):
-        traces.append(
-            str(
-                _trace_episode(
-                    sc,
-                    args.controller,
-                    args.model,
-                    params[int(row["index"])],
-                    worst_dir / f"episode_{int(row['index']):05d}.mcap",
-                    int(row["index"]),
-                )
-            )
+        index = int(row["index"])
+        path, ep = _trace_episode(
+            sc, args.controller, args.model, params[index], worst_dir / f"episode_{index:05d}.mcap", index
         )
+        traces.append(str(path))
+        if ep.status == "error" and failed is None:
+            failed = (index, ep)
     result.update(
         {
             "scenario": sc.name,
@@ -499,6 +494,13 @@ def cmd_sweep(args) -> int:
         f"results: {out / 'episodes.csv'}, {out / 'summary.json'}, {out / 'robustness.png'}; "
         f"worst traces in {worst_dir}"
     )
+    if failed is not None:  # the controller raised: say where, not only "error" in a CSV column
+        index, ep = failed
+        errors = result["status_counts"].get("error", 0)
+        print(f"wipmj sweep: {errors} episodes ended in an error; episode {index}: {ep.error}"
+              + ("" if args.traceback else " (--traceback shows where)"), file=sys.stderr)  # fmt: skip
+        if args.traceback and ep.error_traceback:
+            sys.stderr.write(ep.error_traceback)
     return EXIT_OK
 
 
@@ -534,7 +536,7 @@ def _trace_episode(sc, controller, model_path, params, path, episode: int = 0):
 
     for s in sinks:
         s.close(metrics.summarize(ep))
-    return path
+    return path, ep
 
 
 def _engine_option(parser) -> None:
