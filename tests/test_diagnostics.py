@@ -132,3 +132,15 @@ def test_a_sweep_whose_controller_raises_says_where(plugin, tmp_path, capsys):
     assert "2 episodes ended in an error" in err and f"({plugin}:20)" in err and "--traceback" in err
     main([*argv, "--force", "--traceback"])
     assert f'File "{plugin}", line 20, in output' in capsys.readouterr().err
+
+
+def test_validate_says_why_a_case_failed_on_the_terminal_and_in_the_report(plugin, tmp_path, capsys):
+    out = tmp_path / "v"
+    argv = ["validate", "--suite", "paper", "--duration", "1", "--controller", f"{plugin}:Raises", "--out", str(out)]
+    assert main([*argv, "--quiet", "--jobs", "1"]) == 1
+    text = capsys.readouterr().out
+    assert (
+        "failed checks:" in text
+        and f"mujoco: raises at t = 0.501 s: RuntimeError: gain table exhausted ({plugin}:20)" in text
+    )
+    assert f"({plugin}:20)" in (out / "report.md").read_text()

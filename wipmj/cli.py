@@ -319,6 +319,9 @@ def _report_dir(args, remedy: str) -> tuple[Path, Path | None]:
     return out, json_path
 
 
+FAILED_SHOWN = 12  # failed checks listed on the terminal (all of them in report.md)
+
+
 def _print_report(out: Path, json_path, report: dict, table: str, extra: str) -> int:
     """--json, the table on stdout (report.json and report.md are written by study); the exit code of the verdict."""
     if json_path:
@@ -367,6 +370,10 @@ def cmd_validate(args) -> int:
     table = validate.table(report)
     side_by_side = validate.by_controller(report)
     table += f"\n\n{side_by_side}" if side_by_side else ""
+    if failed := validate.failed_checks(report):  # why, here: not only in report.md
+        shown = [f"  {name} -- {what}" for name, what in failed[:FAILED_SHOWN]]
+        more = f"\n  ... and {len(failed) - FAILED_SHOWN} more in report.md" if len(failed) > FAILED_SHOWN else ""
+        table += "\n\nfailed checks:\n" + "\n".join(shown) + more
     return _print_report(out, json_path, report, table, f"; logs in {out / 'logs'}")
 
 

@@ -589,6 +589,15 @@ def by_controller(report: dict) -> str:
     return "\n".join(lines)
 
 
+def failed_checks(report: dict) -> list[tuple[str, str]]:
+    """(case, "check: detail") of every failed check, and the reason of every episode that ended in an
+    error (the controller's exception, with its file and line)."""
+    out = [(c["name"], f"{k['name']}: {k['detail']}") for c in report["cases"] for k in c["checks"] if not k["passed"]]
+    for c in report["cases"]:
+        out += [(c["name"], f"{plant}: {p['error']}") for plant, p in c["plants"].items() if p.get("error")]
+    return out
+
+
 def markdown(report: dict) -> str:
     """report.md: the table and every failed check with its reason."""
     out = [
@@ -614,10 +623,9 @@ def markdown(report: dict) -> str:
     side_by_side = by_controller(report)
     if side_by_side:
         out += ["```", side_by_side, "```", ""]
-    failed = [(c["name"], k) for c in report["cases"] for k in c["checks"] if not k["passed"]]
+    failed = failed_checks(report)
     out.append("## Failed checks" if failed else "## Failed checks\n\nNone.")
-    for name, k in failed:
-        out.append(f"- **{name}** — {k['name']}: {k['detail']}")
+    out += [f"- **{name}** — {what}" for name, what in failed]
     out += ["", "## Figures", ""]
     for c in report["cases"]:
         out.append(f"- {c['name']}: ![{c['name']}]({c['figure']})" if c.get("figure") else f"- {c['name']}: no figure")
