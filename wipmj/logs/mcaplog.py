@@ -46,6 +46,7 @@ CHUNK_BYTES = 8 * 1024 * 1024  # chunks end after CHUNK_ROWS; the size limit onl
 # index entry per chunk in memory until the file ends, so chunks this size keep a day-long log's
 # index small.
 CHUNK_ROWS = 250
+_NO_SATURATION = (np.zeros((0, 2)), np.zeros((0, 2)))  # a block without a saturated step
 PATH_SPACING_S = 0.02  # the axle's path on /path: a point every this long (and at each block's end)
 LATCHED = ("/scene", "/path")  # live: every message of these reaches each client when it subscribes
 QUEUE = 2  # blocks handed to the writer thread and not yet written
@@ -367,10 +368,13 @@ class FoxgloveSink:
             if self._thread_error is not None:
                 raise self._thread_error
             item = self._block(rec, start, stop)
-            events = self._events.block(rec, start, stop) if self._events is not None else []
-            path = self._path(rec, start, stop)
-            if item is not None or events or path is not None:
-                self._queue.put((item, events, path))  # at most QUEUE blocks wait: memory stays bounded
+            # copies of what the events and the path need (the runner reuses its arrays): both are
+            # made on the writer thread, off the simulation's critical path
+            n = stop - start
+            saturated = rec["saturated"][:n]
+            wheels = (saturated.copy(), rec["tau_wheels"][:n].copy()) if saturated.any() else _NO_SATURATION
+            path = self._path_points(rec, start, stop)
+            self._queue.put((item, (start, stop, wheels), path))  # at most QUEUE blocks wait: memory stays bounded
         if self.server is not None:
             self._pace(stop * self.dt)
 
@@ -384,9 +388,13 @@ class FoxgloveSink:
                 except BaseException as exc:  # noqa: BLE001 - re-raised in the runner's thread
                     self._thread_error = exc
 
-    def _write(self, item, events, path) -> None:
+    def _write(self, item, block, path_points) -> None:
         """One block's messages, in log-time order: the rows of the block matrix across the channels
         (as a reader in file order wants a chunk), the block's events and its path segment among them."""
+        start, stop, (saturated, tau_wheels) = block
+        rec = {"saturated": saturated, "tau_wheels": tau_wheels}  # no rows: nothing saturated in the block
+        events = self._events.block(rec, start, stop) if self._events is not None else []
+        path = self._path(*path_points) if path_points is not None else None
         values, stamps = item if item is not None else (None, [])
         encoded = self._encoder.encode(values) if item is not None else {}
         extras = sorted([(self._ns(e.t_s), "/events", _log_message(e, self._ns(e.t_s))) for e in events]
@@ -418,9 +426,9 @@ class FoxgloveSink:
         """The log time [ns] of simulated time t_s."""
         return self.start_ns + int(round(t_s * 1e9))
 
-    def _path(self, rec: dict, start: int, stop: int):
-        """(log time, "/path", a foxglove.SceneUpdate of the block's segment of the axle's path), or None:
-        one line strip per block, joined to the last one, every PATH_SPACING_S (the viewer keeps them all)."""
+    def _path_points(self, rec: dict, start: int, stop: int):
+        """(the last step, the axle's positions (k, 3)) of the block's path points, every PATH_SPACING_S
+        and at its last logged step; None if it has none."""
         first = start + (-start) % self._path_every
         steps = list(range(first, stop, self._path_every))
         last_logged = stop - 1 - (stop - 1) % self.log_every
@@ -428,13 +436,17 @@ class FoxgloveSink:
             steps.append(last_logged)
         if not steps:
             return None
+        return steps[-1], rec["qpos"][np.array(steps) - start, :3]  # (fancy indexing copies)
+
+    def _path(self, last_step: int, xyz: np.ndarray):
+        """(log time, "/path", a foxglove.SceneUpdate of the block's segment of the axle's path): one
+        line strip per block, joined to the last one (the viewer keeps them all)."""
         from foxglove.messages import Color, LinePrimitive, LinePrimitiveLineType, Point3, SceneEntity, SceneUpdate
 
-        xyz = rec["qpos"][np.array(steps) - start, :3]
         points = ([self._path_last] if self._path_last is not None else []) + [Point3(x=float(x), y=float(y),
                   z=float(z)) for x, y, z in xyz]  # fmt: skip
         self._path_last = points[-1]
-        t_ns = self._ns(steps[-1] * self.dt)
+        t_ns = self._ns(last_step * self.dt)
         line = LinePrimitive(type=LinePrimitiveLineType.LineStrip, thickness=0.01, scale_invariant=False,
                              points=points, color=Color(r=0.9, g=0.4, b=0.1, a=1.0))  # fmt: skip
         self._path_blocks += 1
@@ -465,13 +477,21 @@ class FoxgloveSink:
             "lyapunov": rec["lyapunov"][sl][:, None],
             "sensors": rec["sensors"][sl],
             "normal_forces": rec["normal_forces"][sl],
-            "wheel_offsets": np.tile(np.ravel(list(self.wheel_offsets.values())), (n, 1)),
+            "wheel_offsets": np.ravel(list(self.wheel_offsets.values())),  # the same in every row
             # (x, y, z, w) of each wheel's rotation by its angle about the axle, the body's y axis
             "wheel_quats": np.stack([0 * half, np.sin(half), 0 * half, np.cos(half)], axis=2).reshape(n, -1),
         }
         if self._encoder is None:
-            self._encoder = Encoder(self._messages(_layout(parts)))
-        return np.concatenate([np.reshape(v, (n, -1)) for v in parts.values()], axis=1), stamps.tolist()
+            layout = _layout({k: np.broadcast_to(v, (n, *np.shape(v))) if k == "wheel_offsets" else v
+                              for k, v in parts.items()})  # fmt: skip
+            self._encoder = Encoder(self._messages(layout))
+            ends = np.cumsum([len(c) for c in layout.values()])
+            self._columns = [slice(int(e) - len(c), int(e)) for c, e in zip(layout.values(), ends)]
+        # every part into its columns of one matrix (one pass, no per-part reshape and concatenate)
+        matrix = np.empty((n, self._columns[-1].stop))
+        for cols, v in zip(self._columns, parts.values()):
+            matrix[:, cols] = v.reshape(n, -1) if v.ndim > 1 else v
+        return matrix, stamps.tolist()
 
     def _messages(self, c: dict) -> dict:
         """Each topic's fields and the columns of the block matrix its values are in (c: _layout)."""
