@@ -86,6 +86,19 @@ def _numba_cache_dir() -> str:
 os.environ["NUMBA_CACHE_DIR"] = _numba_cache_dir()
 
 
+def numba_holds(dispatcher, pattern: str) -> bool:
+    """Whether numba's cache holds a compiled form of a cached njit function for its source as it is
+    at its path (numba keys its index by the file's path and stamp: another checkout's entry, or an
+    edited file's, does not count); if numba's internals moved, whether an index file matching
+    pattern exists under the cache directory."""
+    try:
+        return bool(dispatcher._cache._cache_file._load_index())
+    except Exception:  # noqa: BLE001 - numba's private API: fall back to the files
+        import glob
+
+        return bool(glob.glob(os.path.join(os.environ.get("NUMBA_CACHE_DIR", ""), "**", pattern), recursive=True))
+
+
 def register_gymnasium() -> None:
     """Register wipmj/WheeledPendulum-v0 and its vector form with Gymnasium (idempotent). Done on
     `import wipmj` when gymnasium is already imported, and by `import wipmj.gym_env`: a run that

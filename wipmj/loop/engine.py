@@ -19,7 +19,6 @@ seconds control returns to Python: sinks get their block, progress is reported, 
 
 from __future__ import annotations
 
-import glob
 import math
 import os
 import re
@@ -664,16 +663,6 @@ def where(exc: BaseException) -> str:
 _ANNOUNCED = "WIPMJ_COMPILE_ANNOUNCED"  # set once said: worker processes inherit it and keep quiet
 
 
-def _loop_is_cached() -> bool:
-    """Whether numba holds the compiled loop for these sources at this path (its index is keyed by
-    the source file's path and stamp: another checkout's entry, or an edited file's, does not count)."""
-    try:
-        return bool(_run_block_compiled._cache._cache_file._load_index())
-    except Exception:  # noqa: BLE001 - numba's internals moved: look for the index file instead
-        cache = os.environ.get("NUMBA_CACHE_DIR", "")
-        return bool(glob.glob(os.path.join(cache, "**", "engine*run_block*.nbi"), recursive=True))
-
-
 def announce_compilation() -> None:
     """Say once per process tree, on stderr, when the loop is compiled rather than loaded from the
     cache (wipmj/__init__.py keys the cache by the sources: an edit is a fresh, empty directory).
@@ -681,7 +670,9 @@ def announce_compilation() -> None:
     if os.environ.get(_ANNOUNCED):
         return
     os.environ[_ANNOUNCED] = "1"
-    if not _loop_is_cached():
+    import wipmj
+
+    if not wipmj.numba_holds(_run_block_compiled, "engine*run_block*.nbi"):
         sys.stderr.write("wipmj: compiling the simulation engine (once after install or upgrade, ~15 s) ...\n")
         sys.stderr.flush()
 

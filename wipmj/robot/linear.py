@@ -17,8 +17,8 @@ pair is the zero-order hold of the continuous one (the wheel torque held over a 
 from __future__ import annotations
 
 import numpy as np
-import scipy.linalg
 
+from controllers.mpc import discretise
 from wipmj.robot import analytic, mixer
 from wipmj.robot.model import WipParams
 
@@ -55,10 +55,5 @@ def heading(p: WipParams) -> tuple[np.ndarray, np.ndarray]:
     return _jacobians(f, 2)
 
 
-def zero_order_hold(A: np.ndarray, B: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
-    """(Ad, Bd) of x[k+1] = Ad x[k] + Bd u[k] with u held over dt: expm([[A, B], [0, 0]] dt)."""
-    n, m = B.shape
-    block = np.zeros((n + m, n + m))
-    block[:n, :n], block[:n, n:] = A, B
-    e = scipy.linalg.expm(block * dt)
-    return e[:n, :n], e[:n, n:]
+# (Ad, Bd) of x[k+1] = Ad x[k] + Bd u[k] with u held over dt: expm([[A, B], [0, 0]] dt), the MPC's own
+zero_order_hold = discretise
