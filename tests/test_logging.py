@@ -242,6 +242,17 @@ def test_a_viewer_lost_mid_run_costs_the_live_view_only(tmp_path):
     assert done.stderr.count("\n") == 1 and "Rerun viewer unreachable" in done.stderr, done.stderr
 
 
+def assert_same_recordings(live, replayed) -> None:
+    """`rerun rrd compare` of the two after `rrd optimize` (chunking differences vanish)."""
+    rerun_cli = str(Path(sys.executable).parent / "rerun")
+    for f in (live, replayed):
+        subprocess.run([rerun_cli, "rrd", "optimize", str(f), "-o", str(f) + ".o"], check=True, capture_output=True)
+    same = subprocess.run(
+        [rerun_cli, "rrd", "compare", "--unordered", str(live) + ".o", str(replayed) + ".o"], capture_output=True
+    )
+    assert same.returncode == 0, same.stderr.decode()[-500:]
+
+
 def rrd_rows(path) -> dict:
     """entity -> its rows (timeline and component values), sorted: a recording's content whatever
     chunks it was sent in (the recording's own properties, e.g. its start time, left out)."""
@@ -302,13 +313,7 @@ def test_live_recording_equals_its_replay_entity_by_entity(tmp_path):
         main(["run", "paper", "--duration", "1", "--mcap", str(log), "--rrd", str(live), "--quiet"]) == 1
     )  # 1 s < t_conv
     assert main(["replay", str(log), "--rrd", str(replayed)]) == 0
-    rerun_cli = str(Path(sys.executable).parent / "rerun")
-    for f in (live, replayed):
-        subprocess.run([rerun_cli, "rrd", "optimize", str(f), "-o", str(f) + ".o"], check=True, capture_output=True)
-    same = subprocess.run(
-        [rerun_cli, "rrd", "compare", "--unordered", str(live) + ".o", str(replayed) + ".o"], capture_output=True
-    )
-    assert same.returncode == 0, same.stderr.decode()[-500:]
+    assert_same_recordings(live, replayed)
     path_rows = [
         c.num_rows for c in rr.chunk.RrdReader(str(live)).stream().to_chunks() if c.entity_path == "/world/path"
     ]
@@ -456,13 +461,7 @@ def test_the_events_are_in_the_live_view_and_its_replay(tmp_path):
     if "/events" not in mcaplog.read_log(log, topics=set()).counts:
         pytest.skip("the MCAP log has no /events channel (yet): the replay side is untested")
     assert main(["replay", str(log), "--rrd", str(replayed)]) == 0
-    rerun_cli = str(Path(sys.executable).parent / "rerun")
-    for f in (live, replayed):
-        subprocess.run([rerun_cli, "rrd", "optimize", str(f), "-o", str(f) + ".o"], check=True, capture_output=True)
-    same = subprocess.run(
-        [rerun_cli, "rrd", "compare", "--unordered", str(live) + ".o", str(replayed) + ".o"], capture_output=True
-    )
-    assert same.returncode == 0, same.stderr.decode()[-500:]
+    assert_same_recordings(live, replayed)
     assert [x[1] for x in texts] == [r["TextLog:text"][0] for _, r in _entity_rows(replayed, "/events")]
 
 
