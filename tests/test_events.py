@@ -73,3 +73,42 @@ def test_the_log_holds_the_events_at_their_times_and_reads_back(tmp_path):
         i = int(np.searchsorted(t, e.t_s - 1e-9))
         assert control[i][wheel] and not any(m[wheel] for m in control[max(0, i - 500) : i])
     assert events == sorted(events, key=lambda e: e.t_s)
+
+
+def test_every_fault_of_the_scenario_has_its_event_on_its_step_and_none_without():
+    steps = dict(payload_at=100, kick_on=200, kick_off=300, bias_on=400, slip_on=500, slip_off=600, slip_wheel=1,
+                 gyro_limit_on=700, sensor_on=800, sensor_off=900, motor_on=1000, rate_on=1100, rate_every=10,
+                 excite_on=1200, excite_period=400)  # fmt: skip
+    events = blocks(EventDetector(Timeline(steps=2000, control_every=1, **steps), DT), np.zeros((2000, 2)))
+    kinds = ["payload", "kick", "imu_bias", "encoder_slip", "gyro_saturation", "sensor_fault", "motor_fault",
+             "rate_drop", "excitation"]  # fmt: skip
+    assert [e.kind for e in events] == kinds and [round(e.t_s, 9) for e in events] == [
+        0.1,
+        0.2,
+        0.4,
+        0.5,
+        0.7,
+        0.8,
+        1.0,
+        1.1,
+        1.2,
+    ]
+    assert events[3].wheel == "right" and "100 Hz" in events[7].text
+    assert blocks(EventDetector(Timeline(steps=2000, control_every=1), DT), np.zeros((2000, 2))) == []
+
+
+def test_an_events_level_survives_the_log():
+    from foxglove.messages import Log
+
+    from tests.test_viewer_schemas import message_class
+    from wipmj.logs.mcaplog import _log_message
+    from wipmj.loop.events import Event
+
+    schema = Log.get_schema()
+    cls = message_class(type("S", (), {"data": schema.data, "name": schema.name})())
+    for level in ("info", "warning", "error"):
+        sent = Event(1.25, "push", "a push", level=level)
+        msg = cls.FromString(_log_message(sent, 1_250_000_000))
+        back = from_log({"timestamp": {"seconds": msg.timestamp.seconds, "nanos": msg.timestamp.nanos},
+                         "level": msg.level, "name": msg.name, "message": msg.message})  # fmt: skip
+        assert (back.t_s, back.kind, back.text, back.level) == (1.25, "push", "a push", level)

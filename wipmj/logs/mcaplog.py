@@ -595,9 +595,10 @@ def _log_message(event, t_ns: int) -> bytes:
     """An event as a foxglove.Log (wipmj/loop/events.py: the kind in `name`)."""
     from foxglove.messages import Log, LogLevel
 
-    from wipmj.loop.events import LOG_NAME
+    from wipmj.loop.events import LOG_LEVELS, LOG_NAME
 
-    level = {"info": LogLevel.Info, "warning": LogLevel.Warning, "error": LogLevel.Error}[event.level]
+    # foxglove.LogLevel by its number in LOG_LEVELS (the one table from_log reads back)
+    level = {int(v): v for v in (LogLevel.Info, LogLevel.Warning, LogLevel.Error)}[LOG_LEVELS[event.level]]
     return Log(timestamp=_stamp(t_ns), level=level, message=event.text, name=LOG_NAME + event.kind).encode()
 
 
