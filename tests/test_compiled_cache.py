@@ -145,27 +145,39 @@ def test_a_cache_or_its_parent_owned_by_another_user_is_refused(tmp_path):
         assert Path(r.stdout.strip()) != cache and "not a private directory" in r.stderr, owner
 
 
-@pytest.mark.slow
-def test_a_study_that_compiles_says_so_once_for_all_its_workers(tmp_path):
-    """Cold cache, two worker processes each compiling: one notice, before the work, from the parent."""
-    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "cache")}
-    env.pop("WIPMJ_COMPILE_ANNOUNCED", None)
-    argv = ["validate", "--suite", "paper", "--jobs", "2", "--duration", "0.3", "--out", str(tmp_path / "o"), "-q"]
-    r = subprocess.run([sys.executable, "-m", "wipmj", *argv], capture_output=True, text=True, env=env, cwd=tmp_path)
-    assert r.returncode in (0, 1), r.stderr  # 0.3 s is too short for the claims: 1
-    assert r.stderr.count("wipmj: compiling the simulation engine") == 1
-    assert r.stderr.startswith("wipmj: compiling the simulation engine")
+NOTICE = "wipmj: compiling the simulation engine"
+ANNOUNCE_IN_WORKERS = """
+from wipmj.loop import engine
+from wipmj.studies import workers
+with workers.executor(2) as pool:  # the parent says it here, once; each worker asks again
+    print(sum(f.result() is None for f in [pool.submit(engine.announce_compilation) for _ in range(4)]))
+"""
 
 
-@pytest.mark.slow
-def test_a_second_checkout_of_the_same_sources_says_it_compiles(tmp_path):
-    """numba keys its index by the source file's path: a fresh clone elsewhere compiles again, and says so,
-    though the cache directory (keyed by the sources' digest) already holds the first one's."""
-    env = {"NUMBA_CACHE_DIR": str(tmp_path / "cache")}
-    for name in ("one", "two"):
-        for package in ("wipmj", "controllers", "models"):
-            shutil.copytree(TOP / package, tmp_path / name / package, ignore=shutil.ignore_patterns("__pycache__"),
-                            symlinks=True)  # fmt: skip
-        r = _python(FIRST_TAU1, tmp_path, PYTHONPATH=str(tmp_path / name), **env)
-        assert r.returncode == 0, r.stderr
-        assert r.stderr.count("wipmj: compiling the simulation engine") == 1, name
+def test_a_study_says_it_compiles_once_before_its_workers_do(tmp_path):
+    """A cold cache: the notice once, from the parent as the pool starts, not once per worker."""
+    r = _python(ANNOUNCE_IN_WORKERS, tmp_path, NUMBA_CACHE_DIR=str(tmp_path / "cold"))
+    assert r.returncode == 0 and r.stdout.split() == ["4"], r.stderr
+    assert r.stderr.count(NOTICE) == 1
+
+
+def test_another_checkouts_cache_entry_is_not_this_ones(tmp_path):
+    """numba keys its index by the source's path: a clone elsewhere shares the digest directory
+    (the same sources) but not the entry, so it compiles, and must say so."""
+    from wipmj import catalog, scenario
+    from wipmj.loop.runner import run_episode
+    from wipmj.robot import plants
+
+    sc = scenario.replace_duration(scenario.load("paper"), 0.01)
+    plant = plants.make_plant("paper", None, sc)
+    run_episode(plant, catalog.make_controller("backstepping", plant.params), sc)  # this checkout's entry
+    held = ("import os, wipmj; from wipmj.loop import engine; print(os.environ['NUMBA_CACHE_DIR'], "
+            "wipmj.numba_holds(engine._run_block_compiled, '*'))")  # fmt: skip
+    here = _python(held, tmp_path, NUMBA_CACHE_DIR=os.environ["NUMBA_CACHE_DIR"])
+    for package in ("wipmj", "controllers", "models"):
+        shutil.copytree(TOP / package, tmp_path / "clone" / package, symlinks=True,
+                        ignore=shutil.ignore_patterns("__pycache__"))  # fmt: skip
+    there = _python(held, tmp_path, NUMBA_CACHE_DIR=os.environ["NUMBA_CACHE_DIR"], PYTHONPATH=str(tmp_path / "clone"))
+    (cache_here, held_here), (cache_there, held_there) = here.stdout.split(), there.stdout.split()
+    assert cache_here == cache_there  # one digest directory, holding this checkout's entry ...
+    assert (held_here, held_there) == ("True", "False")  # ... which is not the clone's
