@@ -35,7 +35,9 @@ print(wipmj.__file__, *taus)
 
 def _python(code: str, cwd: Path, **env: str) -> subprocess.CompletedProcess:
     """Run code in a fresh interpreter with env set over this one's (which has its own NUMBA_CACHE_DIR)."""
-    base = {k: v for k, v in os.environ.items() if k not in ("NUMBA_CACHE_DIR", "XDG_CACHE_HOME")}
+    base = {
+        k: v for k, v in os.environ.items() if k not in ("NUMBA_CACHE_DIR", "XDG_CACHE_HOME", "WIPMJ_COMPILE_ANNOUNCED")
+    }
     return subprocess.run(
         [sys.executable, "-c", code], cwd=cwd, env={**base, **env}, capture_output=True, text=True, timeout=300
     )

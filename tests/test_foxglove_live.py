@@ -49,7 +49,7 @@ def test_a_client_receives_the_run_live_on_loopback_only(tmp_path):
         port = int(url.rsplit(":", 1)[1])
         assert listening_addresses(port) == {"127.0.0.1"}  # nothing listens beyond this machine
         received: dict[str, list] = {"/truth": [], "/tf": []}
-        with websockets.connect(url, subprotocols=["foxglove.sdk.v1"], open_timeout=10) as ws:
+        with websockets.connect(url, subprotocols=["foxglove.sdk.v1"], open_timeout=10, close_timeout=1) as ws:
             channels = {}
             deadline = time.time() + 20
             while len(channels) < 2 and time.time() < deadline:
@@ -143,7 +143,7 @@ def test_live_at_the_full_rate_loses_nothing_and_serves_late_and_old_clients(tmp
 
     def late_client(url):
         time.sleep(5)
-        with websockets.connect(url, subprotocols=["foxglove.websocket.v1"], open_timeout=10) as ws:
+        with websockets.connect(url, subprotocols=["foxglove.websocket.v1"], open_timeout=10, close_timeout=1) as ws:
             late["subprotocol"] = ws.subprotocol
             scene = next(cid for cid, topic in _advertised(ws).items() if topic == "/scene")
             ws.send(json.dumps({"op": "subscribe", "subscriptions": [{"id": 7, "channelId": scene}]}))
@@ -160,14 +160,16 @@ def test_live_at_the_full_rate_loses_nothing_and_serves_late_and_old_clients(tmp
         stuck.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)  # its queue fills within seconds
         stuck.connect((host, int(port)))
         never_reads = stack.enter_context(
-            websockets.connect(url, sock=stuck, subprotocols=["foxglove.sdk.v1"], open_timeout=10)
+            websockets.connect(url, sock=stuck, subprotocols=["foxglove.sdk.v1"], open_timeout=10, close_timeout=1)
         )
         _subscribe_all(never_reads, _advertised(never_reads))
         thread = threading.Thread(target=late_client, args=(url,), daemon=True)
         thread.start()
         got: dict[str, list[int]] = {}
         clock, behind = [], 0
-        with websockets.connect(url, subprotocols=["foxglove.sdk.v1"], open_timeout=10, max_size=None) as ws:
+        with websockets.connect(
+            url, subprotocols=["foxglove.sdk.v1"], open_timeout=10, max_size=None, close_timeout=1
+        ) as ws:
             subs = _subscribe_all(ws, _advertised(ws))
             try:
                 while True:
