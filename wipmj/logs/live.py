@@ -240,6 +240,9 @@ class LiveServer:
             self._wall0 is not None) else time.monotonic()  # fmt: skip
         while any(c.rows or c.first for c in self.clients) and time.monotonic() < deadline:
             await asyncio.sleep(0.01)
+        for c in self.clients:
+            if c.rows or c.first:  # still behind: no closing handshake it would not read either
+                c.ws.transport.abort()
         self._server.close()
         await self._server.wait_closed()
 
