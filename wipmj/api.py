@@ -132,21 +132,9 @@ def make_controller(controller: str | Any, robot: Robot | None = None, scenario_
 
 
 def _buildable(controller, what: str) -> str | Any:
-    """A controller named so that it can be built for every episode (a name, a spec, a class or a
-    factory); ValueError for a controller object, which is one episode's state."""
-    from wipmj import plugins
-
-    if isinstance(controller, str):
-        if problem := catalog.name_problem(controller):
-            raise ValueError(problem)
-        return controller
-    if plugins.is_controller(controller):
-        raise ValueError(
-            f"controller {getattr(controller, 'name', controller)!r}: {what} builds a controller for every "
-            "episode; give its class or factory (or a name, FILE.py:NAME, package.module:NAME), not an object"
-        )
-    if not callable(controller):
-        plugins.build(controller, None)  # raises its one-line PluginError
+    """The controller, if `what` can build it for every episode (catalog.per_episode_problem); else ValueError."""
+    if problem := catalog.per_episode_problem(controller, what):
+        raise ValueError(problem)
     return controller
 
 

@@ -66,6 +66,7 @@ def episode_sinks(
     xml_path = Path(model_path) if model_path else model.DEFAULT_MODEL
     mj = model.load_model(xml_path)
     shapes, offsets = geometry.robot_shapes(mj), geometry.wheel_offsets(mj)
+    tl = timeline.build(sc, plant.dt)  # the events' steps, for each sink's detector
     if mcap_path or foxglove:
         from wipmj.logs.mcaplog import FoxgloveSink
 
@@ -91,7 +92,7 @@ def episode_sinks(
                 meta=meta,
                 log_every=every,
                 serve=foxglove,
-                events=EventDetector(timeline.build(sc, plant.dt), plant.dt),
+                events=EventDetector(tl, plant.dt),
                 start_ns=start_ns,
             )
         )
@@ -101,8 +102,7 @@ def episode_sinks(
         rec = rerun_view.open_stream(
             f"wipmj/{sc.name}", rrd=str(rrd_path) if rrd_path else None, spawn=spawn, connect=connect
         )
-        # its own detector: one hands each event out once
-        events = EventDetector(timeline.build(sc, plant.dt), plant.dt)
+        events = EventDetector(tl, plant.dt)  # its own detector: one hands each event out once
         sinks.append(
             rerun_view.RerunSink(rec, shapes, offsets, ctrl.state_names, plant.dt, true_estimates(ctrl), events=events)
         )

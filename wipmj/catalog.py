@@ -54,6 +54,26 @@ def name_problem(name: str) -> str | None:
             "package.module:NAME")  # fmt: skip
 
 
+def per_episode_problem(controller, what: str) -> str | None:
+    """What stops `what` (batch_run, validate, a sweep) from building the controller anew for every
+    episode, in one line (None: a name, a plugin spec, a class or a factory). A controller object is
+    one episode's state; anything else that is no controller gets plugins.build's own line."""
+    from wipmj import plugins
+
+    if isinstance(controller, str):
+        return name_problem(controller)
+    if plugins.is_controller(controller):
+        return (f"controller {getattr(controller, 'name', controller)!r}: {what} builds a controller for every "
+                "episode; give its class or factory (or a name, FILE.py:NAME, package.module:NAME), "
+                "not an object")  # fmt: skip
+    if not callable(controller):
+        try:
+            plugins.build(controller, None)
+        except plugins.PluginError as exc:
+            return str(exc)
+    return None
+
+
 def make_controller(name, p: WipParams, overrides: dict | None = None):
     """A controller from any way to name one: a built-in name, a plugin spec (FILE.py:NAME,
     package.module:NAME), a class or factory called (params, config), or a controller object

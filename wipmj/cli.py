@@ -1124,7 +1124,8 @@ def _interrupted_exit(exc: BaseException) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the console script."""
-    from wipmj.logs.mcaplog import LiveError, LogError
+    from wipmj.logs.live import LiveError
+    from wipmj.logs.mcaplog import LogError
     from wipmj.loop.batch import BatchError
     from wipmj.loop.engine import EngineError
     from wipmj.output import OutputError, RerunError

@@ -35,7 +35,7 @@ from mcap.records import Attachment, Channel, Chunk, DataEnd, Footer, Message, M
 from mcap.stream_reader import StreamReader
 
 import wipmj
-from wipmj.logs.live import LiveChannel, LiveError, LiveServer  # noqa: F401 - LiveError: the CLI's, from here
+from wipmj.logs.live import LiveChannel, LiveServer
 from wipmj.logs.protowire import Encoder, Field, file_descriptor_set, message_class
 from wipmj.output import OutputError, check_replaceable, writing
 
@@ -397,7 +397,7 @@ class FoxgloveSink:
         path = self._path(*path_points) if path_points is not None else None
         values, stamps = item if item is not None else (None, [])
         encoded = self._encoder.encode(values) if item is not None else {}
-        extras = sorted([(self._ns(e.t_s), "/events", _log_message(e, self._ns(e.t_s))) for e in events]
+        extras = sorted([(t_ns, "/events", msg) for t_ns, msg in map(self._event_message, events)]
                         + ([path] if path is not None else []), key=lambda x: x[0])  # fmt: skip
         # the native call under Channel.log (bytes only: half the cost)
         logs = [self._channels[topic].base.log for topic in encoded]
@@ -421,6 +421,11 @@ class FoxgloveSink:
             self._unflushed = 0
         if self._file is not None:
             self._file.check()
+
+    def _event_message(self, event) -> tuple[int, bytes]:
+        """(log time, the event as a foxglove.Log)."""
+        t_ns = self._ns(event.t_s)
+        return t_ns, _log_message(event, t_ns)
 
     def _ns(self, t_s: float) -> int:
         """The log time [ns] of simulated time t_s."""
@@ -543,11 +548,8 @@ class FoxgloveSink:
             return
         if self._writer is not None:
             self._writer.flush()
-        messages = [(self._ns(e.t_s), _log_message(e, self._ns(e.t_s))) for e in ends]
-        for t_ns, payload in messages:
-            self._channels["/events"].base.log(payload, t_ns, None)
-        if self.server is not None:
-            self.server.publish([(t_ns, ((self._ids["/events"], p),)) for t_ns, p in messages], clock=False)
+        for t_ns, payload in map(self._event_message, ends):
+            self._log_extra("/events", t_ns, payload)
 
     def close(self, summary: dict | None = None) -> None:
         """Write the run's summary metrics as metadata and finish the file."""

@@ -94,11 +94,8 @@ def variant_scenario(scenario: Scenario, v: Variant) -> Scenario:
 
 def check_supported(scenario: Scenario, controller: str) -> None:
     """Raise BatchError for a controller the batch cannot build (every scenario is supported)."""
-    if isinstance(controller, str) and (problem := catalog.name_problem(controller)):
+    if problem := catalog.per_episode_problem(controller, "the batch"):
         raise BatchError(problem)
-    if not isinstance(controller, str) and (plugins.is_controller(controller) or not callable(controller)):
-        raise BatchError(f"controller {controller!r}: the batch builds one per variant: a name, FILE.py:NAME, "
-                         "package.module:NAME, a class or a factory")  # fmt: skip
 
 
 def variant_episode(base: mujoco.MjModel, scenario: Scenario, controller: str, v: Variant, episode: int = 0):

@@ -221,7 +221,6 @@ class _Collector:
         self.n_kept = 0
         self.traceback = ""  # a Python controller's exception, formatted (status "error")
 
-
     def buffers(self, k0: int, k1: int) -> tuple[np.ndarray, np.ndarray]:
         """Where the loop records steps k0 .. k1-1 (row 0 is step k0): the row buffer and the extras'."""
         if self.in_place:
