@@ -172,7 +172,7 @@ def test_ctrl_c_is_exit_130_and_resume_finishes_the_work(tmp_path, command):
     out = tmp_path / "out"
     if command == "validate":
         args = ["validate", "--suite", "ci", "--duration", "10", "--engine", "python", "--jobs", "2", "--out", str(out)]
-        done = lambda: len(list((out / "episodes").glob("*.npz"))) if (out / "episodes").is_dir() else 0  # noqa: E731
+        done = lambda: len(list((out / "cases").glob("*.json"))) if (out / "cases").is_dir() else 0  # noqa: E731
     else:
         args = ["sweep", "paper", "--n", "40", "--vary", "alpha0_deg=uniform:0,20", "--chunk", "2", "--jobs", "2"]
         args += ["--worst", "0", "--out", str(out)]
@@ -194,7 +194,7 @@ def test_ctrl_c_is_exit_130_and_resume_finishes_the_work(tmp_path, command):
     kept = done()
     assert kept >= 1
     r = subprocess.run([sys.executable, "-m", "wipmj", *args, "--resume", "--quiet"], capture_output=True, text=True)
-    assert done() == (12 if command == "validate" else 40)  # ci: 4 cases x 3 plants
+    assert done() == (4 if command == "validate" else 40)  # ci: 4 cases (each on 3 plants)
     # The interrupted and resumed work ends as the same work never interrupted: the same verdict
     # (exit code) and the same results (the compiled engine's results equal the Python engine's).
     whole = tmp_path / "whole"

@@ -171,8 +171,16 @@ def test_on_a_slippery_floor_physics_must_depart_from_the_no_slip_model():
 
 
 def finished(ep, plant):
-    """What validate's worker returns for a finished episode (validate.run_one)."""
-    return {"task": {"mcap": f"{plant}.mcap"}, "episode": ep, "summary": metrics.summarize(ep), "error": None}
+    """A finished episode as validate's worker hands it to case_entry (validate.run_case)."""
+    return {"episode": ep, "summary": metrics.summarize(ep), "error": None, "mcap": f"{plant}.mcap"}
+
+
+def report_of(cases, results):
+    """build_report of the cases, each case_entry of its plants' results[(scenario, controller, plant)]."""
+    entries = [
+        validate.case_entry(s, c, {p: r for (s2, c2, p), r in results.items() if (s2, c2) == (s, c)}) for s, c in cases
+    ]
+    return validate.build_report("paper", entries, None, 1.0)
 
 
 @pytest.mark.parametrize("failing", [None, "mujoco", "paper"])
@@ -189,7 +197,7 @@ def test_a_case_passes_only_when_every_check_on_every_plant_passes(failing):
             truth[:, 2] = math.radians(3.0)  # never converges
         ep = episode(n=2000, truth=truth)
         results[("paper", "backstepping", plant)] = finished(ep, plant)
-    report = validate.build_report("paper", [("paper", "backstepping")], results, None, 1.0)
+    report = report_of([("paper", "backstepping")], results)
     case = report["cases"][0]
     failed = [c["name"] for c in case["checks"] if not c["passed"]]
     if failing is None:
@@ -229,7 +237,7 @@ def test_controllers_side_by_side():
             tau = np.full((2000, 2), 4.0 if controller == "backstepping" else 7.5)
             ep = episode(n=2000, truth=truth, tau_wheels=tau)
             results[("paper", controller, plant)] = finished(ep, plant)
-    report = validate.build_report("paper", cases, results, None, 1.0)
+    report = report_of(cases, results)
     lines = validate.by_controller(report).splitlines()
     assert lines[1].split() == ["scenario", "plant", "backstepping", "pd_balancer.py:PdBalancer"]
     rows = {line.split()[1]: line.split()[2:] for line in lines[3:]}

@@ -144,7 +144,7 @@ def test_no_figure_file_name_holds_a_colon_for_a_plugin_controller(tmp_path):
     out = tmp_path / "v"
     report = study.validate(
         "paper", out, progress=None, model=None, jobs=1, duration_s=0.3, log_rate=50.0,
-        controllers=["examples/pd_balancer.py:PdBalancer"],
+        controllers=["examples/pd_balancer.py:PdBalancer"], figures="all",
     )  # fmt: skip
     (case,) = report["cases"]
     assert case["name"] == "paper/pd_balancer.py:PdBalancer" and (out / case["figure"]).is_file()

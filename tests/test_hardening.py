@@ -145,14 +145,14 @@ def _alive(pid: int) -> bool:
 def test_sigterm_on_validate_keeps_finished_work_exits_143_and_takes_the_workers(tmp_path):
     out = tmp_path / "out"
     p = _wipmj("validate", "--suite", "default", "--jobs", "2", "--out", str(out), "--quiet")
-    _wait_for(lambda: len(_children(p.pid)) == 2 and len(list((out / "episodes").glob("*.npz"))) >= 2)
+    _wait_for(lambda: len(_children(p.pid)) == 2 and len(list((out / "cases").glob("*.json"))) >= 2)
     workers = _children(p.pid)
     p.send_signal(signal.SIGTERM)
     _, err = p.communicate(timeout=180)
     assert p.returncode == 143, err
-    assert "terminated (SIGTERM)" in err and "finished episodes kept" in err and "Traceback" not in err
+    assert "terminated (SIGTERM)" in err and "finished cases kept" in err and "Traceback" not in err
     _wait_for(lambda: not any(_alive(w) for w in workers), limit_s=10)
-    assert len(list((out / "episodes").glob("*.npz"))) >= 2
+    assert len(list((out / "cases").glob("*.json"))) >= 2
 
 
 def test_a_killed_validate_takes_its_workers_with_it(tmp_path):

@@ -52,7 +52,10 @@ def test_quick_suite_passes_and_writes_the_report(quick_report):
     rerun = case["rerun"]  # what reproduces the case: the scenario file's and the model's hashes, the seed
     assert rerun["scenario_sha256"] == hashlib.sha256((validate.BUILTIN_DIR / "paper.toml").read_bytes()).hexdigest()
     assert report["model_sha256"] == hashlib.sha256(DEFAULT_MODEL.read_bytes()).hexdigest() == rerun["model_sha256"]
-    assert (out / "gaps.png").stat().st_size > 5000 and (out / case["figure"]).exists()
+    assert (out / "gaps.png").stat().st_size > 5000
+    # By default only a failed case gets its figure (--figures failed): every case here passed.
+    assert report["figures"] == "failed" and not any("figure" in c for c in report["cases"])
+    assert not list((out / "figures").iterdir()) and "The failed cases'" in (out / "report.md").read_text()
     logs = sorted((out / "logs").glob("*.mcap"))
     assert len(logs) == 3 * len(validate.SUITES["paper"]["paper"])  # per plant
     for log in logs:  # each closed with its episode's summary, as the report has it
@@ -129,7 +132,7 @@ def test_a_crashing_case_is_reported_while_the_others_run(tmp_path, monkeypatch)
     monkeypatch.setattr(catalog, "make_controller", crash_lqr)
     shown = []
 
-    class Bar:  # the progress bar: one update per finished episode, crashed ones included
+    class Bar:  # the progress bar: one update per finished case, crashed ones included
         def __init__(self, total, desc, enabled):
             shown.append([total, 0, enabled])
 
@@ -146,29 +149,81 @@ def test_a_crashing_case_is_reported_while_the_others_run(tmp_path, monkeypatch)
     report = validate.run_suite(
         "ci", tmp_path, None, jobs=2, cases=["paper/backstepping", "paper/lqr"], duration_s=2.0, progress=sys.stderr
     )
-    assert shown == [[6, 6, True]]
+    assert shown == [[2, 2, True]]
     by_name = {c["name"]: c for c in report["cases"]}
     assert "boom" in by_name["paper/lqr"]["error"] and not by_name["paper/lqr"]["passed"]
     assert by_name["paper/backstepping"]["error"] is None
     assert "ERROR" in validate.table(report)
 
 
-def test_resume_reuses_finished_episodes(tmp_path):
+@pytest.mark.parametrize("figures", ["none", "all"])
+def test_figures_none_or_all(tmp_path, figures):
+    out = tmp_path / "v"
+    assert (
+        main(
+            [
+                "validate",
+                "--suite",
+                "ci",
+                "--case",
+                "paper/lqr",
+                "--duration",
+                "1",
+                "--figures",
+                figures,
+                "--jobs",
+                "1",
+                "--out",
+                str(out),
+                "--quiet",
+            ]
+        )
+        == 1
+    )  # fmt: skip (1 s: too short to converge)
+    report = json.loads((out / "report.json").read_text())
+    drawn = sorted(p.name for p in (out / "figures").iterdir())
+    assert drawn == ([] if figures == "none" else ["paper__lqr.png"])
+    assert (out / "gaps.png").exists() == (figures == "all")
+    assert ("figure" in report["cases"][0]) == (figures == "all")
+
+
+def test_a_case_is_its_episodes_run_here_to_the_last_digit(tmp_path):
+    """The report's numbers for a case equal its three episodes run in this process and compared
+    directly (metrics.summarize, compare.gap): the worker, its JSON and the report change no digit."""
+    from wipmj import assembly, scenario
+    from wipmj.loop import metrics
+    from wipmj.loop.runner import run_episode
+    from wipmj.studies import compare
+
+    out = tmp_path / "v"
+    report = validate.run_suite("ci", out, None, jobs=1, cases=["payload/backstepping"], duration_s=3.0, progress=None)
+    (case,) = report["cases"]
+    sc = scenario.replace_duration(scenario.load("payload"), 3.0)
+    eps = {p: run_episode(*assembly.build(p, None, "backstepping", sc), sc) for p in PLANTS}
+    text = lambda d: json.dumps(d, sort_keys=True, default=float)  # noqa: E731 (NaN, "after 10 s", as text)
+    for p, ep in eps.items():
+        assert text({k: v for k, v in case["plants"][p].items() if k != "mcap"}) == text(metrics.summarize(ep)), p
+    for p in ("full", "paper"):
+        assert text(case["gaps"][p]) == text(compare.gap(eps["mujoco"], eps[p])), p
+    again = json.loads((out / "cases" / "payload__backstepping.json").read_text())["case"]
+    assert text(again) == text({k: v for k, v in case.items() if k != "rerun"})  # rerun: added by the report
+
+
+def test_resume_reuses_finished_cases(tmp_path):
     out = tmp_path / "v"
     args = ["validate", "--suite", "paper", "--duration", "2", "--jobs", "2", "--log-rate", "50", "--out", str(out)]
     # Over 2 s the transient dominates the RMS gaps: our weighted law's full-model gap exceeds its
     # 20 s limit (docs/validation.md, "--duration shortens the episode"), so a check fails: exit 1.
     assert main(args) == 1
     first = json.loads((out / "report.json").read_text())
-    saved = sorted((out / "episodes").glob("*.npz"))
-    assert len(saved) == 6  # two cases (the paper's law and ours) on three plants
+    saved = sorted((out / "cases").glob("*.json"))
+    assert len(saved) == 2  # two cases: the paper's law and ours, each on three plants
     (out / "report.json").unlink()  # as if killed before the report was written ...
-    saved[0].unlink()  # ... with one episode unfinished
-    assert main([*args, "--resume"]) == 1  # the same verdict from the resumed episodes
+    saved[0].unlink()  # ... with one case unfinished
+    assert main([*args, "--resume"]) == 1  # the same verdict from the resumed case
     again = json.loads((out / "report.json").read_text())
-    assert again["resumed_episodes"] == 5
-    assert again["cases"][0]["plants"] == first["cases"][0]["plants"]
-    assert again["cases"][0]["gaps"] == first["cases"][0]["gaps"]
+    assert again["resumed_cases"] == 1
+    assert again["cases"] == first["cases"]  # every summary, check, gap and rerun command
     assert again["model_sha256"] == first["model_sha256"] and len(again["cases"][0]["rerun"]["commands"]) == 3
 
 
@@ -227,24 +282,24 @@ def test_default_suite_findings(tmp_path):
     assert set(failed) == {"low-friction/lqr", "paper/backstepping-fixed"}
 
 
-def _run_one_dies_once(task):
-    """validate.run_one, but the worker running the paper-plant episode dies the first time."""
+def _run_case_dies_once(task):
+    """validate.run_case, but the worker running the case dies the first time."""
     import os
     from pathlib import Path
 
     marker = Path(os.environ["WIPMJ_TEST_MARKER"])
-    if task["plant"] == "paper" and not marker.exists():
+    if not marker.exists():
         marker.write_text("died")
         os._exit(9)
-    return _real_run_one(task)
+    return _real_run_case(task)
 
 
-_real_run_one = validate.run_one
+_real_run_case = validate.run_case
 
 
 def test_validate_survives_a_lost_worker(tmp_path, monkeypatch, capsys):
     monkeypatch.setenv("WIPMJ_TEST_MARKER", str(tmp_path / "died"))
-    monkeypatch.setattr(validate, "run_one", _run_one_dies_once)  # the pool forks: workers see it
+    monkeypatch.setattr(validate, "run_case", _run_case_dies_once)  # the pool forks: workers see it
     report = validate.run_suite(
         "paper", tmp_path / "v", None, jobs=2, cases=["paper/backstepping"], duration_s=2.0, progress=None
     )

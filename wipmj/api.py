@@ -363,6 +363,6 @@ def validate(
             claim_checks.check_controller(controller, model_path)
             study.claims(out, model_path=model_path, jobs=jobs, progress=None, controller=controller)
         else:
-            study.forget_episodes(out)
+            study.forget_cases(out)
             study.validate(suite, out, model=model_path, jobs=jobs, progress=None, controllers=specs)
     return json.loads((out / "report.json").read_text())  # as the file has it (JSON types, NaN as null)

@@ -290,7 +290,7 @@ def cmd_claims(args) -> int:
     claims.under_scenario(args.under)  # a feature that cannot carry the claims: before any work
     report = study.claims(
         out, model_path=args.model, jobs=args.jobs, ids=args.case, duration_s=args.duration, long_s=long_s,
-        engine=args.engine, controller=controllers[0], under=args.under,
+        engine=args.engine, controller=controllers[0], under=args.under, figures=args.figures or "all",
     )  # fmt: skip
     return _print_report(out, json_path, report, claims.table(report), "")
 
@@ -350,19 +350,20 @@ def cmd_validate(args) -> int:
     _check_positive(args.log_rate, "--log-rate", "a rate in Hz > 0")
     _check_positive(args.duration, "--duration", "a number of seconds > 0")
     out, json_path = _report_dir(
-        args, "--force to overwrite, --resume to reuse its finished episodes, or choose another --out"
+        args, "--force to overwrite, --resume to reuse its finished cases, or choose another --out"
     )
     if args.force and not args.resume:
-        study.forget_episodes(out)
+        study.forget_cases(out)
     try:
         report = study.validate(
             args.suite, out, model=args.model, jobs=args.jobs, cases=args.case, log_rate=args.log_rate,
             duration_s=args.duration, resume=args.resume, engine=args.engine, controllers=args.controller,
+            figures=args.figures or "failed",
         )  # fmt: skip
     except KeyboardInterrupt as exc:
-        kept = len(list((out / "episodes").glob("*.npz")))
+        kept = len(list((out / "cases").glob("*.json")))
         print(
-            f"wipmj validate: {_interruption(exc)}; {kept} finished episodes kept in {out / 'episodes'} "
+            f"wipmj validate: {_interruption(exc)}; {kept} finished cases kept in {out / 'cases'} "
             "(rerun the same command with --resume to continue)",
             file=sys.stderr,
         )
@@ -771,15 +772,21 @@ def _add_validate(sub) -> None:
     va.add_argument(
         "--resume",
         action="store_true",
-        help="reuse the finished episodes saved in --out (after an interruption) and run the rest",
+        help="reuse the finished cases saved in --out (after an interruption) and run the rest",
     )
     va.add_argument("--json", metavar="FILE", help="also write report.json here")
+    va.add_argument(
+        "--figures",
+        choices=("none", "failed", "all"),
+        help="which figures to draw: a case's (or a claim's) time series for none, the failed ones or all "
+        "(default: failed for the scenario suites, as report.md shows them; all for --suite claims)",
+    )
     va.add_argument(
         "--jobs",
         type=int,
         default=os.cpu_count() or 1,
         metavar="N",
-        help="episodes run in parallel (default: number of CPUs)",
+        help="worker processes (default: number of CPUs)",
     )
     va.add_argument("--log-rate", type=float, default=100.0, metavar="HZ", help="MCAP sample rate (default 100 Hz)")
     va.add_argument(

@@ -118,6 +118,11 @@ def write_json(path: Path, data: dict) -> None:
         f.write(text + "\n")
 
 
+def to_json(data) -> str:
+    """data as JSON text that reads back as it was: NaN stays NaN, numpy scalars become Python's."""
+    return json.dumps(data, default=_json_default)
+
+
 def write_text(path: Path, text: str) -> None:
     """Atomic text write."""
     with atomic(path) as f:

@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from pathlib import Path
 
@@ -28,6 +29,10 @@ OVERLAY = (
 SINGLE = {"lw": 1.2, "ls": "-", "zorder": 2.0}
 RIGHT_WHEEL = {"marker": "x", "ms": 4}  # marks the right wheel's (or tau1's) line: dashes already tell plants apart
 SPREAD_RAW = 10.0  # states without a true value share a raw axis when their peaks are within this factor
+# A figure's panel is ~500 px wide: more points than this per line add drawing time, not detail.
+# Each line keeps every bin's minimum and maximum (envelope()), so spikes and noise bands show as drawn.
+FIGURE_POINTS = 1500
+PLOTTED = ("truth", "estimate", "reference", "tau_generalized", "tau_wheels", "estimates")
 
 
 def context(plant, ctrl) -> dict:
@@ -39,9 +44,31 @@ def context(plant, ctrl) -> dict:
     return {"tau_max": float(plant.params.tau_max), "true_values": dict(zip(ctrl.state_names, truth))}
 
 
+def envelope(ep: Episode, points: int = FIGURE_POINTS) -> Episode:
+    """The episode with its plotted arrays (PLOTTED) cut to about `points` rows: each of points/2 bins
+    becomes its minimum and its maximum, column by column, in the order they occurred (at the bin's
+    first and middle time), and the last row stays the last row. A short enough episode is returned as is."""
+    bins = points // 2
+    k = ep.n // bins if bins else 0
+    if k < 2:
+        return ep
+    used = bins * k
+
+    def cut(a: np.ndarray) -> np.ndarray:
+        shaped = a[:used].reshape(bins, k, -1)
+        lo, hi = shaped.min(axis=1), shaped.max(axis=1)
+        rising = shaped.argmin(axis=1) <= shaped.argmax(axis=1)
+        pair = np.stack([np.where(rising, lo, hi), np.where(rising, hi, lo)], axis=1)
+        return np.concatenate([pair.reshape(2 * bins, *a.shape[1:]), a[-1:]])
+
+    t = np.concatenate([np.column_stack([ep.t[:used:k], ep.t[k // 2 : used : k]]).ravel(), ep.t[-1:]])
+    return dataclasses.replace(ep, t=t, **{name: cut(getattr(ep, name)) for name in PLOTTED})
+
+
 def plot_episodes(episodes: list[Episode], labels: list[str], path: str | Path, title: str = "", **options) -> None:
-    """Write episode_figure(episodes, labels, title, **options) as a PNG."""
-    fig = episode_figure(episodes, labels, title, **options)
+    """Write episode_figure(episodes, labels, title, **options) as a PNG, each episode cut to its
+    envelope() (the same picture, a fraction of the points to draw)."""
+    fig = episode_figure([envelope(ep) for ep in episodes], labels, title, **options)
     save_figure(fig, path, 90)
     plt.close(fig)
 
@@ -78,7 +105,12 @@ def episode_figure(
     state_panels = [p for p, ns in (("ratio", known), ("raw", unknown)) if ns] or ["generalized"]
     kinds = ["tilt", "rate", "v", "s", "tau", state_panels[0], "heading", "heading_err", *state_panels[1:]]
     rows = math.ceil(len(kinds) / 2)
-    fig, grid = plt.subplots(rows, 2, figsize=(12, 2.75 * rows), sharex=True, squeeze=False)
+    # Fixed margins in inches instead of tight_layout (half a figure's drawing time): the widest y
+    # labels are two lines of ~40 characters at the default size.
+    height = 2.75 * rows
+    fig, grid = plt.subplots(rows, 2, figsize=(12, height), sharex=True, squeeze=False)
+    fig.subplots_adjust(left=0.8 / 12, right=1 - 0.25 / 12, wspace=0.28, top=1 - 0.45 / height, bottom=0.45 / height,
+                        hspace=0.12)  # fmt: skip
     cells = list(grid.flat)
     for ax in cells[len(kinds) :]:  # no empty panel: the cell above shows the time axis instead
         fig.delaxes(ax)
@@ -129,7 +161,6 @@ def episode_figure(
     for kind in kinds[-2:]:
         ax[kind].set_xlabel("time [s]")
     fig.suptitle(title or "Fig. 2 (tilt, rate, velocity, displacement) and Fig. 3 (inputs, estimates) layout")
-    fig.tight_layout()
     return fig
 
 

@@ -11,7 +11,6 @@ import math
 import re
 import sys
 import time
-import zipfile
 from pathlib import Path
 
 import mujoco
@@ -21,7 +20,7 @@ import wipmj
 from wipmj import scenario
 from wipmj.logs.mcaplog import git_commit
 from wipmj.loop import metrics
-from wipmj.output import atomic
+from wipmj.output import file_safe, to_json, write_text
 from wipmj.progress import bar
 from wipmj.robot.model import DEFAULT_MODEL
 from wipmj.robot.plants import PLANTS
@@ -223,81 +222,57 @@ def gap_checks(checks, gap_full: dict, gap_paper: dict) -> list[Check]:
     return out
 
 
-EPISODE_FIELDS = (
-    "t",
-    "truth",
-    "estimate",
-    "reference",
-    "tau_generalized",
-    "tau_wheels",
-    "saturated",
-    "estimates",
-    "lyapunov",
-    "normal_forces",
-    "qpos",
-)
+FIGURES = ("none", "failed", "all")  # --figures: which cases get their figure (default: the failed ones)
 
 
-def save_episode(path: Path, ep, summary: dict, identity: dict | None = None) -> None:
-    """A finished episode and its summary, written atomically (output.atomic)."""
-    meta = {k: getattr(ep, k) for k in ("estimate_names", "status", "t_end_s", "plant", "controller", "scenario")}
-    with atomic(path, binary=True) as f:
-        np.savez_compressed(
-            f,
-            **{k: getattr(ep, k) for k in EPISODE_FIELDS},
-            meta=json.dumps({**meta, "estimate_names": list(ep.estimate_names)}),
-            summary=json.dumps(summary, default=str),
-            identity=json.dumps(identity),
-        )
-
-
-def load_episode(path: Path):
-    """(episode, summary, identity) saved by save_episode, or None if the file is missing or damaged
-    (identity None if it was saved without one)."""
-    from wipmj.loop.episode import Episode
-
-    try:
-        with np.load(path, allow_pickle=False) as z:
-            meta = json.loads(str(z["meta"]))
-            arrays = {k: z[k] for k in EPISODE_FIELDS}
-            summary = json.loads(str(z["summary"]))
-            identity = json.loads(str(z["identity"])) if "identity" in z.files else None
-        n = len(arrays["t"])
-        ep = Episode(
-            **arrays,
-            sensors=np.zeros((n, 0)),
-            qvel=np.zeros((n, 0)),
-            **{**meta, "estimate_names": tuple(meta["estimate_names"])},
-        )
-    except (OSError, KeyError, ValueError, TypeError, EOFError, zipfile.BadZipFile):
-        return None
-    return ep, summary, identity
-
-
-def run_one(task: dict) -> dict:
-    """Worker: one episode; saves it (for --resume) and returns it with its summary, or the error."""
+def run_case(task: dict) -> dict:
+    """Worker: one case, its episodes on each plant one after the other; then its checks and gaps,
+    its figure (task["figures"]), and the case saved for --resume. Only the case's entry (summaries,
+    checks, gaps: no arrays) goes back to the parent, so the parent's memory does not grow with the suite."""
     from wipmj import assembly, scenario
     from wipmj.loop.runner import run_episode
+    from wipmj.studies import plots
 
+    sc = load_scenario(task["scenario"])
+    if task.get("duration_s"):
+        sc = scenario.replace_duration(sc, task["duration_s"])
+    runs, figure_context = {}, {}
+    for p, mcap in task["mcap"].items():
+        try:
+            plant, ctrl = assembly.build(p, task["model"], task["controller"], sc)
+            if p == "mujoco":  # the limit and true values as built (a payload scales the plant's params later)
+                figure_context = plots.context(plant, ctrl)
+            sinks = assembly.episode_sinks(task["model"], plant, ctrl, sc, mcap_path=mcap, log_rate=task["log_rate"])
+            ep = run_episode(plant, ctrl, sc, sinks=sinks, engine=task.get("engine", "auto"))
+            summary = metrics.summarize(ep)
+            for sink in sinks:
+                sink.close(summary)
+            runs[p] = {"episode": ep, "summary": summary, "error": None}
+        except Exception as exc:  # a crashing plant is reported, the case's others and the suite still run
+            runs[p] = {"episode": None, "summary": None, "error": f"{type(exc).__name__}: {exc}"}
+        runs[p]["mcap"] = Path(mcap).name
+    entry = case_entry(task["scenario"], task["controller"], runs)
+    if task["figures"] == "all" or (task["figures"] == "failed" and not entry["passed"]):
+        episodes = [(p, r["episode"]) for p, r in runs.items() if r["episode"] is not None]
+        if episodes:
+            path = Path(task["figure"])
+            plots.plot_episodes([e for _, e in episodes], [p for p, _ in episodes], path,
+                                title=f"{entry['name']}: MuJoCo vs analytic plants", **figure_context)  # fmt: skip
+            entry["figure"] = f"figures/{path.name}"
+    if all(r["episode"] is None or r["episode"].status != "interrupted" for r in runs.values()):
+        # an interrupted episode is not finished: --resume runs its case again
+        # plain JSON keeps a NaN as NaN: a resumed case is the case as it was computed
+        write_text(Path(task["saved"]), to_json({"identity": task["identity"], "case": entry}))
+    return {"task": task, "case": entry}
+
+
+def load_case(path: Path) -> tuple[dict, dict | None] | None:
+    """(case entry, identity) saved by run_case, or None if the file is missing or damaged."""
     try:
-        sc = load_scenario(task["scenario"])
-        if task.get("duration_s"):
-            sc = scenario.replace_duration(sc, task["duration_s"])
-        plant, ctrl = assembly.build(task["plant"], task["model"], task["controller"], sc)
-        sinks = assembly.episode_sinks(
-            task["model"], plant, ctrl, sc, mcap_path=task["mcap"], log_rate=task["log_rate"]
-        )
-        ep = run_episode(plant, ctrl, sc, sinks=sinks, engine=task.get("engine", "auto"))
-        summary = metrics.summarize(ep)
-        for sink in sinks:
-            sink.close(summary)
-        ep.sensors = ep.sensors[:0]  # not needed for the report; keeps the result small
-        ep.qvel = ep.qvel[:0]
-        if ep.status != "interrupted":  # an interrupted episode is not finished: --resume reruns it
-            save_episode(Path(task["saved"]), ep, summary, task["identity"])
-        return {"task": task, "episode": ep, "summary": summary, "error": None}
-    except Exception as exc:  # a crashing case is reported, the others still run
-        return {"task": task, "episode": None, "summary": None, "error": f"{type(exc).__name__}: {exc}"}
+        saved = json.loads(path.read_text())
+        return saved["case"], saved["identity"]
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
 
 
 def controller_label(spec: str) -> str:
@@ -323,9 +298,14 @@ def case_names(suite: str, controllers: list[str] | None = None) -> list[str]:
 
 
 def _stem(scenario_name: str, controller: str, plant: str) -> str:
-    """File name stem of an episode's log and saved arrays (a plugin spec holds / and :)."""
+    """File name stem of an episode's log (a plugin spec holds / and :)."""
     label = re.sub(r"[^A-Za-z0-9_.-]", "_", controller_label(controller))
     return f"{scenario_name}__{label}__{plant}"
+
+
+def _case_stem(scenario_name: str, controller: str) -> str:
+    """File name stem of a case's saved result and figure (a plugin spec holds / and :)."""
+    return file_safe(f"{scenario_name}__{controller_label(controller)}")
 
 
 def run_suite(
@@ -340,41 +320,45 @@ def run_suite(
     resume: bool = False,
     engine: str = "auto",
     controllers: list[str] | None = None,
+    figures: str = "failed",
 ) -> dict:
-    """Run every episode of the suite (in parallel), then build the report dictionary.
+    """Run every case of the suite (in parallel, a case's plants in one worker), then build the report.
 
-    Each finished episode is saved to out_dir/episodes/ as it completes; with resume=True the
-    saved ones are loaded instead of run again.
+    Each finished case is saved to out_dir/cases/ as it completes; with resume=True the saved ones
+    are loaded instead of run again. figures: which cases get a figure in out_dir/figures (FIGURES).
     """
-    logs, saved = out_dir / "logs", out_dir / "episodes"
-    logs.mkdir(parents=True, exist_ok=True)
-    saved.mkdir(exist_ok=True)
+    if figures not in FIGURES:
+        raise ValueError(f"figures {figures!r}: expected one of {', '.join(FIGURES)}")
+    logs, saved, drawn = out_dir / "logs", out_dir / "cases", out_dir / "figures"
+    for d in (logs, saved, drawn):
+        d.mkdir(parents=True, exist_ok=True)
     tasks = []
     for scenario_name, controller in plan(suite, cases, controllers):
         sc = load_scenario(scenario_name)
         text = (scenario.replace_duration(sc, duration_s) if duration_s else sc).source_text
         its_model = case_model(scenario_name, model)
-        for plant in case_plants(sc):
-            stem = _stem(scenario_name, controller, plant)
-            tasks.append(
-                {
-                    "scenario": scenario_name,
-                    "controller": controller,
-                    "plant": plant,
-                    "model": its_model,
-                    "mcap": str(logs / f"{stem}.mcap"),
-                    "saved": str(saved / f"{stem}.npz"),
-                    "log_rate": log_rate,
-                    "duration_s": duration_s,
-                    "engine": engine,
-                    "identity": provenance.run_identity(text, its_model, controller, plant=plant, log_rate_hz=log_rate),
-                }
-            )
-    results = {}
-    todo = []
+        stem = _case_stem(scenario_name, controller)
+        tasks.append(
+            {
+                "scenario": scenario_name,
+                "controller": controller,
+                "model": its_model,
+                "mcap": {p: str(logs / f"{_stem(scenario_name, controller, p)}.mcap") for p in case_plants(sc)},
+                "saved": str(saved / f"{stem}.json"),
+                "figure": str(drawn / f"{stem}.png"),
+                "figures": figures,
+                "log_rate": log_rate,
+                "duration_s": duration_s,
+                "engine": engine,
+                "identity": provenance.run_identity(
+                    text, its_model, controller, plants=list(case_plants(sc)), log_rate_hz=log_rate
+                ),  # fmt: skip
+            }
+        )
+    results, todo = {}, []
     for t in tasks:
-        old = load_episode(Path(t["saved"])) if resume else None
-        if old is not None and (differ := provenance.differences(old[2], t["identity"])):
+        old = load_case(Path(t["saved"])) if resume else None
+        if old is not None and (differ := provenance.differences(old[1], t["identity"])):
             raise ValidateError(
                 f"--resume: {Path(t['saved']).name} was run with another {', '.join(differ)} than this command; "
                 "rerun the same command, or pass --force to start again"
@@ -382,78 +366,80 @@ def run_suite(
         if old is None:
             todo.append(t)
         else:
-            results[(t["scenario"], t["controller"], t["plant"])] = {
-                "task": t,
-                "episode": old[0],
-                "summary": old[1],
-                "error": None,
-            }
+            results[(t["scenario"], t["controller"])] = old[0]
     start = time.time()
-    shown = bar(len(todo), f"validate {suite}", enabled=progress is not None and progress is not False)
+    shown = bar(len(todo), f"validate {suite} (cases)", enabled=progress is not None and progress is not False)
     pending, attempt = list(todo), 0
     with shown:
         while pending:
             lost = []
             with workers.pool(workers.cap(jobs, len(pending))) as pool:
-                futures = {pool.submit(run_one, t): t for t in pending}
+                futures = {pool.submit(run_case, t): t for t in pending}
                 for fut in workers.completed(futures):
                     try:
                         r = fut.result()
                     except concurrent.futures.process.BrokenProcessPool:
-                        lost.append(futures[fut])  # its worker died: run the episode again
+                        lost.append(futures[fut])  # its worker died: run the case again
                         continue
-                    t = r["task"]
-                    results[(t["scenario"], t["controller"], t["plant"])] = r
-                    state = r["error"] and "ERROR" or r["summary"]["status"]
-                    shown.set_postfix_str(f"{t['scenario']}/{t['controller']} on {t['plant']}: {state}")
+                    t, entry = r["task"], r["case"]
+                    results[(t["scenario"], t["controller"])] = entry
+                    shown.set_postfix_str(f"{entry['name']}: {'ERROR' if entry['error'] else _verdict(entry)}")
                     shown.update(1)
             pending = lost
             if pending:
                 attempt += 1
                 if attempt > MAX_RETRIES:
-                    raise ValidateError(f"a worker died {attempt} times; {len(pending)} episodes unfinished (--resume)")
+                    raise ValidateError(f"a worker died {attempt} times; {len(pending)} cases unfinished (--resume)")
                 print(
-                    f"wipmj validate: a worker process died; running {len(pending)} unfinished episodes again on a "
+                    f"wipmj validate: a worker process died; running {len(pending)} unfinished cases again on a "
                     f"fresh pool (retry {attempt}/{MAX_RETRIES})",
                     file=sys.stderr,
                 )
-    report = build_report(suite, plan(suite, cases, controllers), results, model, time.time() - start)
-    report["resumed_episodes"] = len(tasks) - len(todo)
+    ordered = [results[c] for c in plan(suite, cases, controllers)]
+    report = build_report(suite, ordered, model, time.time() - start)
+    report["resumed_cases"] = len(tasks) - len(todo)
+    report["figures"] = figures
     return report
 
 
-def build_report(suite, cases, results, model, elapsed_s) -> dict:
-    """Checks and figures per case; 'passed' when every check of every case passed."""
-    report_cases = []
-    for scenario_name, controller in cases:
-        runs = {p: results[(scenario_name, controller, p)] for p in case_plants(load_scenario(scenario_name))}
-        entry = {
-            "name": f"{scenario_name}/{controller_label(controller)}",
-            "scenario": scenario_name,
-            "controller": controller,
-            "plants": {},
-            "checks": [],
-            "gaps": {},
-            "error": None,
-        }
-        errors = [f"{p}: {r['error']}" for p, r in runs.items() if r["error"]]
+def _verdict(entry: dict) -> str:
+    return "pass" if entry["passed"] else "FAIL"
+
+
+def case_entry(scenario_name: str, controller: str, runs: dict) -> dict:
+    """A case's part of the report from its episodes on each plant, runs[plant] = {"episode",
+    "summary", "error", "mcap"}: every plant's summary, the checks, the gaps to physics; 'passed'
+    when every check passed."""
+    entry = {
+        "name": f"{scenario_name}/{controller_label(controller)}",
+        "scenario": scenario_name,
+        "controller": controller,
+        "plants": {p: {**(r["summary"] or {}), "mcap": r["mcap"]} for p, r in runs.items()},
+        "checks": [],
+        "gaps": {},
+        "error": None,
+    }
+    if errors := [f"{p}: {r['error']}" for p, r in runs.items() if r["error"]]:
+        entry["error"] = "; ".join(errors)
+        entry["checks"].append(dataclasses.asdict(Check("runs without error", False, entry["error"], "mujoco")))
+    else:
+        implied = load_scenario(scenario_name).checks
+        checks = []
         for p, r in runs.items():
-            entry["plants"][p] = {**(r["summary"] or {}), "mcap": Path(r["task"]["mcap"]).name}
-        if errors:
-            entry["error"] = "; ".join(errors)
-            entry["checks"].append(dataclasses.asdict(Check("runs without error", False, entry["error"], "mujoco")))
-        else:
-            implied = load_scenario(scenario_name).checks
-            checks = []
-            for p, r in runs.items():
-                checks += closed_loop_checks(implied, p, r["episode"], r["summary"])
-            if "full" in runs:  # the analytic plants ran (not on an inclined floor)
-                physics = runs["mujoco"]["episode"]
-                entry["gaps"] = {v: compare.gap(physics, runs[v]["episode"]) for v in ("full", "paper")}
-                checks += gap_checks(implied, entry["gaps"]["full"], entry["gaps"]["paper"])
-            entry["checks"] = [dataclasses.asdict(c) for c in checks]
-        entry["passed"] = all(c["passed"] for c in entry["checks"])
-        report_cases.append(entry)
+            checks += closed_loop_checks(implied, p, r["episode"], r["summary"])
+        if "full" in runs:  # the analytic plants ran (not on an inclined floor)
+            physics = runs["mujoco"]["episode"]
+            entry["gaps"] = {v: compare.gap(physics, runs[v]["episode"]) for v in ("full", "paper")}
+            checks += gap_checks(implied, entry["gaps"]["full"], entry["gaps"]["paper"])
+        entry["checks"] = [{**dataclasses.asdict(c), "passed": bool(c.passed)} for c in checks]
+    entry["passed"] = all(c["passed"] for c in entry["checks"])
+    return entry
+
+
+def build_report(suite, entries, model, elapsed_s) -> dict:
+    """The report of the suite's cases (case_entry each, in the suite's order), with how to rerun each;
+    'passed' when every case passed."""
+    report_cases = [dict(e) for e in entries]
     model_path = Path(model) if model else DEFAULT_MODEL
     model_sha = hashlib.sha256(model_path.read_bytes()).hexdigest()
     for case in report_cases:
@@ -489,11 +475,6 @@ def build_report(suite, cases, results, model, elapsed_s) -> dict:
             "slip_friction": SLIP_FRICTION,
         },
         "cases": report_cases,
-        "_episodes": {
-            f"{s}/{controller_label(c)}/{p}": r["episode"]
-            for (s, c, p), r in results.items()
-            if r["episode"] is not None
-        },
     }
 
 
@@ -609,8 +590,7 @@ def markdown(report: dict) -> str:
         "",
         "Criteria and their reasoning: docs/validation.md.",
         "",
-        "![gaps](gaps.png)",
-        "",
+        *(["![gaps](gaps.png)", ""] if report.get("figures") != "none" else []),
         "```",
         table(report, with_legend=False),
         "```",
@@ -626,7 +606,13 @@ def markdown(report: dict) -> str:
     failed = failed_checks(report)
     out.append("## Failed checks" if failed else "## Failed checks\n\nNone.")
     out += [f"- **{name}** — {what}" for name, what in failed]
-    out += ["", "## Figures", ""]
-    for c in report["cases"]:
-        out.append(f"- {c['name']}: ![{c['name']}]({c['figure']})" if c.get("figure") else f"- {c['name']}: no figure")
+    out += ["", "## Figures", "", FIGURES_SHOWN[report.get("figures", "failed")], ""]
+    out += [f"- {c['name']}: ![{c['name']}]({c['figure']})" for c in report["cases"] if c.get("figure")]
     return "\n".join(out) + "\n"
+
+
+FIGURES_SHOWN = {
+    "none": "None drawn (--figures none).",
+    "failed": "The failed cases' (--figures all draws every case's).",
+    "all": "Every case's.",
+}
