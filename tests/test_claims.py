@@ -57,6 +57,22 @@ def test_claims_suite_reports_every_claim_on_every_plant(tmp_path):
     assert "remark-gains" in (out / "report.md").read_text()
 
 
+def test_claims_draw_the_figures_asked_for(tmp_path):
+    """--figures failed draws only the claims that do not hold, none draws nothing."""
+    from wipmj.studies import study
+
+    drawn = {}
+    for figures in ("none", "failed"):
+        out = tmp_path / figures
+        report = study.claims(out, model_path=None, jobs=1, progress=None, duration_s=1.0, long_s=1.0,
+                              ids=["tracking-converges", "theorem1-lyapunov"], figures=figures)  # fmt: skip
+        drawn[figures] = sorted(p.name for p in (out / "figures").glob("*.png"))
+        failing = {r["id"] for r in report["claims"] if r["holds"] is False}  # a figure shows a claim on every plant
+        assert all((r["figure"] is not None) == (figures == "failed" and r["id"] in failing) for r in report["claims"])
+    assert failing == {"theorem1-lyapunov"}  # on MuJoCo (the model error); tracking is undecided over 1 s
+    assert drawn == {"none": [], "failed": ["theorem1-lyapunov.png"]}
+
+
 def test_every_claim_names_its_evidence_and_a_case_runs_only_that():
     assert claims.EVIDENCE.keys() == claims.CLAIMS.keys()
     keys = {t.key for t in claims.plan(None, None, ["theorem2-lyapunov"])}

@@ -163,6 +163,26 @@ def test_a_study_says_it_compiles_once_before_its_workers_do(tmp_path):
     assert r.stderr.count(NOTICE) == 1
 
 
+ANNOUNCE_BEFORE_THE_PLANT = """
+import sys, wipmj
+from wipmj import assembly, scenario
+from wipmj.robot import plants
+wipmj.numba_holds = lambda *a: False  # as after install: nothing compiled yet
+real = plants.make_plant
+plants.make_plant = lambda *a, **k: (sys.stderr.write("building the plant\\n"), real(*a, **k))[1]
+for _ in range(2):
+    assembly.build("paper", None, "backstepping", scenario.load("paper"))
+"""
+
+
+def test_a_cold_cache_is_said_before_the_first_plant_is_built(tmp_path):
+    """run, roa, identify, benchmark and every study build their episodes through assembly.build:
+    the notice comes first, once, before anything compiles (the plant's static settle does)."""
+    r = _python(ANNOUNCE_BEFORE_THE_PLANT, tmp_path, NUMBA_CACHE_DIR=os.environ["NUMBA_CACHE_DIR"])
+    assert r.returncode == 0, r.stderr
+    assert r.stderr.count(NOTICE) == 1 and r.stderr.index(NOTICE) < r.stderr.index("building the plant"), r.stderr
+
+
 def test_another_checkouts_cache_entry_is_not_this_ones(tmp_path):
     """numba keys its index by the source's path: a clone elsewhere shares the digest directory
     (the same sources) but not the entry, so it compiles, and must say so."""

@@ -8,7 +8,7 @@ from xml.etree import ElementTree
 import numpy as np
 import pytest
 
-from wipmj import catalog, output
+from wipmj import assembly, catalog, output
 from wipmj.loop.episode import Episode
 from wipmj.robot import plants, robots
 from wipmj.studies import plots, study
@@ -116,7 +116,7 @@ def test_the_torque_limit_is_drawn_from_the_model_file(drawn):
     limit = float(motor.get("ctrlrange").split()[1])  # the MJCF's own text (gear 1)
     assert limit == 0.4656 and motor.get("gear") is None
     plant = plants.make_plant("mujoco", path)
-    context = plots.context(plant, catalog.make_controller("lqr", plant.params))
+    context = assembly.figure_context(plant, catalog.make_controller("lqr", plant.params))
     assert context["tau_max"] == pytest.approx(limit) and context["true_values"] == {}
     tau = panel(drawn([episode()], ["mujoco"], **context), "wheel torque")
     flat = [ln for ln in tau.get_lines() if ln not in curves(tau)]
@@ -127,7 +127,7 @@ def test_the_torque_limit_is_drawn_from_the_model_file(drawn):
 def test_the_backstepping_controller_knows_its_true_values():
     plant = plants.make_plant("mujoco")
     ctrl = catalog.make_controller("backstepping", plant.params)
-    truth = plots.context(plant, ctrl)["true_values"]
+    truth = assembly.figure_context(plant, ctrl)["true_values"]
     assert list(truth) == list(ctrl.state_names) and all(v and math.isfinite(v) for v in truth.values())
 
 

@@ -23,6 +23,12 @@ def true_estimates(ctrl) -> list[float | None]:
     return truth + [None] * (len(ctrl.state_names) - len(truth))
 
 
+def figure_context(plant, ctrl) -> dict:
+    """plots.plot_episodes' keyword arguments for episodes of this plant and controller: the wheel torque
+    limit of the robot's MJCF (the mixer's tau_max) and what each controller state estimates."""
+    return {"tau_max": float(plant.params.tau_max), "true_values": dict(zip(ctrl.state_names, true_estimates(ctrl)))}
+
+
 def weak_motor_warning(p, scenario) -> str:
     """A line when the motors at stall cannot hold the body at the initial tilt ('' if they can): both
     wheels' torque at rest, min(limit, the motor's curve at 0 rad/s), under the gravity torque about
@@ -42,7 +48,11 @@ def build(
     plant_name: str, model_path, controller_name: str, scenario, overrides: dict | None = None, timestep_divisor=1
 ):
     """(plant, controller) for one episode: the plant from the MJCF (with the scenario's obstacle),
-    the controller from the robot's parameters and the scenario's [controller] table (+ overrides)."""
+    the controller from the robot's parameters and the scenario's [controller] table (+ overrides).
+    A cold compile cache is said here, before the plant's own compiled parts load (docs/performance.md)."""
+    from wipmj.loop.engine import announce_compilation
+
+    announce_compilation()
     plant = plants.make_plant(plant_name, model_path, scenario, timestep_divisor)
     timeline.check(scenario, plant.dt)
     if warning := weak_motor_warning(plant.params, scenario):

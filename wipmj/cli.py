@@ -176,7 +176,7 @@ def cmd_run(args) -> int:
         from wipmj.studies import plots
 
         title = f"{sc.name}: {args.controller} on {args.plant}"
-        plots.plot_episodes([ep], [f"{args.plant}"], plot_path, title=title, **plots.context(plant, ctrl))
+        plots.plot_episodes([ep], [f"{args.plant}"], plot_path, title=title, **assembly.figure_context(plant, ctrl))
         print(f"figure: {plot_path}")
     if interrupted:
         from wipmj.loop import runner

@@ -125,6 +125,115 @@ def _vector_env(num_envs: int = 8, steps: int = 500, threads: int = 2) -> float:
     return rate
 
 
+# --- whole studies against their episodes run bare ---------------------------------------------
+
+SWEEP_VARY = ("alpha0_deg=uniform:5,15", "rider_mass_factor=uniform:0.8,1.2")
+
+
+def _bare_episode(spec: tuple) -> str:
+    """Worker: one episode as a bare loop runs it (compiled, no logs, nothing saved); its status."""
+    plant_name, model_path, controller, scenario_name, duration_s, overrides, divisor = spec
+    from wipmj.studies import validate
+
+    sc = validate.load_scenario(scenario_name)
+    sc = scenario.replace_duration(sc, duration_s) if duration_s else sc
+    plant, ctrl = assembly.build(plant_name, model_path, controller, sc, dict(overrides), divisor)
+    return run_episode(plant, ctrl, sc).status
+
+
+def _bare_sweep_chunk(task: dict) -> int:
+    """Worker: one chunk of sweep variants through the batched runner, as sweep's workers run it,
+    with nothing written; the number of episodes."""
+    sc = scenario.load(task["scenario"])
+    return len(batch.run_batch(sc, "backstepping", [batch.Variant(**v) for v in task["params"]], nthread=1))
+
+
+def _timed(fn) -> float:
+    t0 = time.perf_counter()
+    fn()
+    return time.perf_counter() - t0
+
+
+def _bare(work, items, jobs: int) -> float:
+    """Wall seconds of the items through `work` on a pool of `jobs` workers (pool start included)."""
+    from wipmj.studies import workers
+
+    def go():
+        with workers.pool(workers.cap(jobs, len(items))) as pool:
+            list(pool.map(work, items))
+
+    return _timed(go)
+
+
+def _command(argv: list[str]) -> float:
+    """Wall seconds of a wipmj command run in this process, its terminal output discarded."""
+    import contextlib
+    import io
+
+    from wipmj.cli import main
+
+    def go():
+        with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
+            main([*argv, "--quiet"])
+
+    return _timed(go)
+
+
+def studies(repeats: int = 3, jobs: int = 2, n_sweep: int = 200, duration_s: float | None = None) -> dict:
+    """validate --suite default, validate --suite claims and a n_sweep-episode sweep, end to end (the
+    command in this process: its episodes, logs, figures and reports), each against the same episodes
+    run bare on a pool of as many workers, side by side, interleaved; duration_s shortens every
+    episode (a quick check of this code; the figures quoted are at the suites' own durations)."""
+    from wipmj.studies import claims, sweep, validate
+
+    cut = ["--duration", f"{duration_s:g}"] if duration_s else []
+    validate_eps = [
+        (p, validate.case_model(s, None), c, s, duration_s, (), 1)
+        for s, c in validate.plan("default", None)
+        for p in validate.case_plants(validate.load_scenario(s))
+    ]
+    claims_eps = [
+        (t.plant, None, claims.CONTROLLER, t.scenario, t.duration_s, t.overrides, t.divisor)
+        for t in sorted(claims.plan(duration_s, 3 * duration_s if duration_s else None), key=lambda t: -t.duration_s)
+    ]
+    design = sweep.design(dict(sweep.parse_spec(v) for v in SWEEP_VARY), n_sweep, 0)
+    chunk = 64  # sweep's default
+    sweep_chunks = [{"scenario": "paper", "params": design[i : i + chunk]} for i in range(0, len(design), chunk)]
+    vary = [a for v in SWEEP_VARY for a in ("--vary", v)]
+    times: dict[str, list[float]] = {k: [] for k in ("validate", "validate_bare", "claims", "claims_bare", "sweep",
+                                                     "sweep_bare")}  # fmt: skip
+    _episode("mujoco", 0.1)  # load the compiled engine before timing anything (the pools fork from here)
+    with tempfile.TemporaryDirectory() as tmp:
+        for _ in range(repeats):
+            out = Path(tmp)
+            times["validate"].append(_command(["validate", "--suite", "default", "--jobs", str(jobs), *cut,
+                                               "--out", str(out / "v"), "--force"]))  # fmt: skip
+            times["validate_bare"].append(_bare(_bare_episode, validate_eps, jobs))
+            times["claims"].append(_command(["validate", "--suite", "claims", "--jobs", str(jobs), *cut,
+                                             "--out", str(out / "c"), "--force"]))  # fmt: skip
+            times["claims_bare"].append(_bare(_bare_episode, claims_eps, jobs))
+            times["sweep"].append(_command(["sweep", "paper", "--n", str(n_sweep), *vary, "--jobs", str(jobs),
+                                            "--out", str(out / "s"), "--force"]))  # fmt: skip
+            times["sweep_bare"].append(_bare(_bare_sweep_chunk, sweep_chunks, jobs))
+
+    def ratio(study):  # the median of each repeat's own ratio (its two runs are seconds apart)
+        return statistics.median(a / b for a, b in zip(times[study], times[f"{study}_bare"]))
+
+    return {
+        "validate_vs_bare": ratio("validate"),
+        "claims_vs_bare": ratio("claims"),
+        "sweep_vs_bare": ratio("sweep"),
+        "study_seconds": {k: statistics.median(v) for k, v in times.items()},
+        "study_settings": {
+            "repeats": repeats,
+            "jobs": jobs,
+            "n_sweep": n_sweep,
+            "sweep_vary": list(SWEEP_VARY),
+            "episode_s": duration_s or "the suites' own",
+        },  # fmt: skip
+    }
+
+
 def run(repeats: int = 3, seconds: float = 20.0, n_batch: int = 32, nthread: int = 2) -> dict:
     """All throughput figures and their ratios (JSON-ready)."""
     mj = model.load_model()

@@ -24,9 +24,14 @@ def _save(fig, path: Path) -> str:
     return path.name
 
 
-def plot_all(episodes: dict, ctrl_for, out: Path) -> dict[str, str]:
-    """Write the figure of every claim whose episodes ran (claims --case runs some) into out;
-    returns claim id -> file name."""
+def plot_all(episodes: dict, ctrl_for, out: Path, ids: set[str] | None = None) -> dict[str, str]:
+    """Write the figure of every claim whose episodes ran (claims --case runs some) into out, or of
+    those among ids (a figure showing several claims is drawn for any of them); returns claim id ->
+    file name."""
+
+    def wanted(*cids: str) -> bool:
+        return ids is None or bool(ids.intersection(cids))
+
     names = {}
     ran = {key for (key, _), ep in episodes.items() if ep is not None and ep.n > 1}
     series = {}
@@ -43,6 +48,8 @@ def plot_all(episodes: dict, ctrl_for, out: Path) -> dict[str, str]:
     for cid, k in (("theorem1-lyapunov", "2"), ("theorem2-lyapunov", "4")):
         if not identities:
             break
+        if not wanted(cid):
+            continue
         fig, axes = plt.subplots(1, 2, figsize=(11, 4))
         for plant, s in identities.items():
             axes[0].plot(s["t"], s[f"V{k}"] - s[f"N{k}"], color=COLORS[plant], label=plant)
@@ -61,14 +68,15 @@ def plot_all(episodes: dict, ctrl_for, out: Path) -> dict[str, str]:
         axes[0].legend(fontsize=8, loc="upper right")
         names[cid] = _save(fig, out / f"{cid}.png")
 
-    if series:
+    if series and wanted("tracking-converges"):
         _tracking(series, out, names)
+    if series and wanted("l2-bound"):
         _l2(series, ctrl_for, out, names)
-    if ran & {"long", "long-noisy"}:
+    if ran & {"long", "long-noisy"} and wanted("theorem1-bounded", "theorem2-bounded", "theorem3-bounded-signals"):
         _bounded(episodes, ctrl_for, out, names)
-    if any(key.startswith("fraction=") for key in ran):
+    if any(key.startswith("fraction=") for key in ran) and wanted("remark3-no-prior"):
         _no_prior(episodes, out, names)
-    if any(key.startswith("gain:") for key in ran):
+    if any(key.startswith("gain:") for key in ran) and wanted("remark-gains"):
         _gains(episodes, out, names)
     return names
 

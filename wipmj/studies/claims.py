@@ -586,10 +586,13 @@ def run(
     controller: str = CONTROLLER,
     draw=None,
     under: str | None = None,
+    figures: str = "all",
 ) -> dict:
-    """Run every episode, evaluate the claims, and with draw(episodes, ctrl_for, figures directory)
-    -> {claim id: file name} (claim_plots.plot_all, which reads this module) write their figures;
-    returns the report dictionary."""
+    """Run every episode, evaluate the claims, and with draw(episodes, ctrl_for, figures directory,
+    claim ids) -> {claim id: file name} (claim_plots.plot_all, which reads this module) write the
+    figures of all claims, of those that do not hold (figures="failed") or none; returns the report."""
+    if figures not in ("none", "failed", "all"):
+        raise ValueError(f"figures {figures!r}: expected none, failed or all")
     from wipmj import catalog, scenario
     from wipmj.robot import model, plants
 
@@ -615,14 +618,16 @@ def run(
             params[plant] = plants.make_plant(plant, model_path, sc).params
         return catalog.make_controller(controller, params[plant], dict(overrides))
 
-    figures = {}
-    if draw is not None:
-        figures_dir = out_dir / "figures"
-        figures_dir.mkdir(parents=True, exist_ok=True)
-        figures = draw(episodes, ctrl_for, figures_dir)
-    rows = evaluate(episodes, ctrl_for, {k: f"figures/{v}" for k, v in figures.items()})
+    rows = evaluate(episodes, ctrl_for, {})
     if ids:
         rows = [r for r in rows if r["id"] in ids]
+    if draw is not None and figures != "none":
+        figures_dir = out_dir / "figures"
+        figures_dir.mkdir(parents=True, exist_ok=True)
+        drawn = draw(episodes, ctrl_for, figures_dir,
+                     {r["id"] for r in rows if figures == "all" or r["holds"] is False})  # fmt: skip
+        for r in rows:
+            r["figure"] = f"figures/{drawn[r['id']]}" if r["id"] in drawn else None
     must_hold = [r for r in rows if r["holds"] is False and r["plant"] == "paper" and r["id"] in MUST_HOLD]
     model_file = Path(model_path) if model_path else model.DEFAULT_MODEL
     return {
@@ -645,6 +650,7 @@ def run(
         "claims": rows,
         "must_hold": [f"{c} on paper" for c in MUST_HOLD],
         "passed": not must_hold,
+        "figures": figures,
     }
 
 

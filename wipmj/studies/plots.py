@@ -35,15 +35,6 @@ FIGURE_POINTS = 1500
 PLOTTED = ("truth", "estimate", "reference", "tau_generalized", "tau_wheels", "estimates")
 
 
-def context(plant, ctrl) -> dict:
-    """plot_episodes' keyword arguments for episodes of this plant and controller: the wheel torque
-    limit of the robot's MJCF (the mixer's tau_max) and what each controller state estimates."""
-    from wipmj import assembly
-
-    truth = assembly.true_estimates(ctrl)
-    return {"tau_max": float(plant.params.tau_max), "true_values": dict(zip(ctrl.state_names, truth))}
-
-
 def envelope(ep: Episode, points: int = FIGURE_POINTS) -> Episode:
     """The episode with its plotted arrays (PLOTTED) cut to about `points` rows: each of points/2 bins
     becomes its minimum and its maximum, column by column, in the order they occurred (at the bin's
@@ -246,7 +237,12 @@ def plot_gaps(report: dict, path: str | Path) -> None:
     cases = [c for c in report["cases"] if c.get("gaps")]
     names = [c["name"] for c in cases]
     x = np.arange(len(cases))
-    fig, axes = plt.subplots(1, 2, figsize=(max(8, 0.8 * len(cases) + 4), 4.5))
+    # Fixed margins instead of tight_layout (most of the figure's time): the case names, rotated, take
+    # up to ~0.05 in a character below the axes (8 pt at 60 degrees).
+    width, below = max(8, 0.8 * len(cases) + 4), 0.4 + 0.05 * max(map(len, names), default=0)
+    fig, axes = plt.subplots(1, 2, figsize=(width, 3.2 + below))
+    fig.subplots_adjust(left=0.7 / width, right=1 - 0.2 / width, wspace=0.15, bottom=below / (3.2 + below),
+                        top=1 - 0.45 / (3.2 + below))  # fmt: skip
     for ax, key, unit, limit in [
         (axes[0], "rms_alpha_deg", "RMS tilt gap [deg]", report["criteria"]["full_gap_limits"]["rms_alpha_deg"]),
         (axes[1], "rms_v_m_s", "RMS speed gap [m/s]", report["criteria"]["full_gap_limits"]["rms_v_m_s"]),
@@ -261,6 +257,5 @@ def plot_gaps(report: dict, path: str | Path) -> None:
         ax.grid(alpha=0.3, axis="y")
     axes[0].legend(fontsize=8)
     fig.suptitle(f"analytic model vs contact physics, suite '{report['suite']}'")
-    fig.tight_layout()
     save_figure(fig, path, 90)
     plt.close(fig)

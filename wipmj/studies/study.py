@@ -39,5 +39,6 @@ def claims(out: Path, *, progress=sys.stderr, **options) -> dict:
 
 
 def _write(out: Path, report: dict, markdown: str) -> None:
+    out.mkdir(parents=True, exist_ok=True)  # drawing no figure made nothing there yet
     write_json(out / "report.json", report)
     write_text(out / "report.md", markdown)

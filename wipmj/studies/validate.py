@@ -231,7 +231,6 @@ def run_case(task: dict) -> dict:
     checks, gaps: no arrays) goes back to the parent, so the parent's memory does not grow with the suite."""
     from wipmj import assembly, scenario
     from wipmj.loop.runner import run_episode
-    from wipmj.studies import plots
 
     sc = load_scenario(task["scenario"])
     if task.get("duration_s"):
@@ -241,7 +240,7 @@ def run_case(task: dict) -> dict:
         try:
             plant, ctrl = assembly.build(p, task["model"], task["controller"], sc)
             if p == "mujoco":  # the limit and true values as built (a payload scales the plant's params later)
-                figure_context = plots.context(plant, ctrl)
+                figure_context = assembly.figure_context(plant, ctrl)
             sinks = assembly.episode_sinks(task["model"], plant, ctrl, sc, mcap_path=mcap, log_rate=task["log_rate"])
             ep = run_episode(plant, ctrl, sc, sinks=sinks, engine=task.get("engine", "auto"))
             summary = metrics.summarize(ep)
@@ -253,6 +252,8 @@ def run_case(task: dict) -> dict:
         runs[p]["mcap"] = Path(mcap).name
     entry = case_entry(task["scenario"], task["controller"], runs)
     if task["figures"] == "all" or (task["figures"] == "failed" and not entry["passed"]):
+        from wipmj.studies import plots  # matplotlib: imported by a worker only when it draws (~0.8 s)
+
         episodes = [(p, r["episode"]) for p, r in runs.items() if r["episode"] is not None]
         if episodes:
             path = Path(task["figure"])
