@@ -224,6 +224,22 @@ def test_bench_end_to_end(tmp_path):
     figures = json.loads(out.read_text())
     rates = {k: v for k, v in figures.items() if k != "settings"}
     documented = set(re.findall(r"`([a-z0-9_]+(?:_steps_per_s|_vs_[a-z0-9_]+|_scaling))`", PERFORMANCE_MD.read_text()))
+    documented -= STUDY_RATIOS  # bench --studies' (test_bench_studies_end_to_end)
     assert len(documented) >= 15 and documented <= rates.keys(), documented - rates.keys()
     assert all(math.isfinite(v) and v > 0 for v in rates.values())
     assert json.loads(r.stdout) == figures  # the JSON on stdout is the file's
+
+
+STUDY_RATIOS = {"validate_vs_bare", "claims_vs_bare", "sweep_vs_bare"}
+
+
+@pytest.mark.slow
+def test_bench_studies_end_to_end():
+    """bench --studies' code, on 0.5 s episodes and an 8-episode sweep (the commands and their bare
+    runs, each a fresh process): every ratio and time is there and positive, and documented."""
+    from wipmj.studies import bench
+
+    figures = bench.studies(repeats=1, n_sweep=8, duration_s=0.5)
+    assert STUDY_RATIOS <= figures.keys() and all(math.isfinite(figures[k]) and figures[k] > 0 for k in STUDY_RATIOS)
+    assert all(v > 0 for v in figures["study_seconds"].values()) and len(figures["study_seconds"]) == 6
+    assert all(f"`{k}`" in PERFORMANCE_MD.read_text() for k in STUDY_RATIOS)

@@ -57,13 +57,23 @@ def test_adaptation_stops_while_a_wheel_saturates_when_asked_to(engine):
 
 @pytest.mark.parametrize("engine", ["python", "compiled"])
 def test_progress_is_reported_as_the_episode_runs_and_at_its_end(engine):
-    # 1 s at 1 ms: the loop reports after every 0.25 s block, run either way.
-    calls = []
-    sc = scenario.parse(BASE, "r.toml")
-    plant = plants.make_plant("paper")
-    run_episode(plant, catalog.make_controller("backstepping", plant.params), sc, engine=engine,
-                progress=lambda k, n: calls.append((k, n)))  # fmt: skip
-    assert calls == [(k, 1000) for k in (250, 500, 750, 1000)]
+    # 2.5 s at 1 ms, no live sink: the loop reports after every 1 s block and at the end, run either
+    # way; with a sink that may be live (one that does not say otherwise), after every 0.25 s block.
+    sc = scenario.replace_duration(scenario.parse(BASE, "r.toml"), 2.5)
+    for sinks, steps in (([], (1000, 2000, 2500)), ([_Sink()], range(250, 2501, 250))):
+        calls = []
+        plant = plants.make_plant("paper")
+        run_episode(plant, catalog.make_controller("backstepping", plant.params), sc, engine=engine, sinks=sinks,
+                    progress=lambda k, n, calls=calls: calls.append((k, n)))  # fmt: skip
+        assert calls == [(k, 2500) for k in steps]
+
+
+class _Sink:
+    def block(self, rec, start, stop):
+        pass
+
+    def close(self, summary):
+        pass
 
 
 @pytest.mark.parametrize("engine", ["python", "compiled"])

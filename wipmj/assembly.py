@@ -6,6 +6,7 @@ together in one place (docs/architecture.md).
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 import sys
@@ -61,6 +62,16 @@ def build(
     return plant, ctrl
 
 
+@functools.lru_cache(maxsize=8)
+def _robot_geometry(xml_path: str, mtime_ns: int, size: int):
+    """(shapes, wheel offsets) of the robot in an MJCF file, per file as it is on disk (a study's
+    worker logs hundreds of episodes of the same few files)."""
+    from wipmj.robot import geometry, model
+
+    mj = model.load_model(xml_path)
+    return geometry.robot_shapes(mj), geometry.wheel_offsets(mj)
+
+
 def episode_sinks(
     model_path, plant, ctrl, sc, mcap_path=None, log_rate=None, rrd_path=None, spawn=False, connect=None, foxglove=None,
     start_ns=0,
@@ -68,14 +79,14 @@ def episode_sinks(
     """The MCAP log and/or live Foxglove server (foxglove=(host, port)) of one episode, and/or its
     Rerun stream (each optional); start_ns: the logs' time of the episode's start (0, or wall-clock)."""
     from wipmj.loop.events import EventDetector
-    from wipmj.robot import geometry, model
+    from wipmj.robot import model
 
     sinks = []
     if not (mcap_path or foxglove or rrd_path or spawn or connect):
         return sinks
     xml_path = Path(model_path) if model_path else model.DEFAULT_MODEL
-    mj = model.load_model(xml_path)
-    shapes, offsets = geometry.robot_shapes(mj), geometry.wheel_offsets(mj)
+    stat = xml_path.stat()
+    shapes, offsets = _robot_geometry(str(xml_path), stat.st_mtime_ns, stat.st_size)
     tl = timeline.build(sc, plant.dt)  # the events' steps, for each sink's detector
     if mcap_path or foxglove:
         from wipmj.logs.mcaplog import FoxgloveSink

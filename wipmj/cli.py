@@ -386,7 +386,11 @@ def cmd_bench(args) -> int:
     if not (math.isfinite(args.seconds) and args.seconds >= 0.1):
         raise UsageError(f"--seconds {args.seconds}: expected a number of simulated seconds >= 0.1")
     json_path = _writable(args.json, "--json")
-    result = bench.run(repeats=args.repeats, seconds=args.seconds)
+    if args.studies:
+        _check_jobs(args.jobs)
+        result = bench.studies(repeats=args.repeats, jobs=args.jobs)
+    else:
+        result = bench.run(repeats=args.repeats, seconds=args.seconds)
     print(json.dumps(result, indent=2))
     if json_path:
         write_json(json_path, result)
@@ -843,6 +847,13 @@ def _add_bench(sub) -> None:
     )
     be.add_argument("--repeats", type=int, default=3, help="interleaved repetitions; medians are reported")
     be.add_argument("--seconds", type=float, default=20.0, help="simulated seconds per single episode (paper: 20)")
+    be.add_argument(
+        "--studies",
+        action="store_true",
+        help="instead: validate --suite default, validate --suite claims and a 200-episode sweep end to end, "
+        "each against its episodes run bare (validate_vs_bare, claims_vs_bare, sweep_vs_bare; ~2 min a repeat)",
+    )
+    be.add_argument("--jobs", type=int, default=2, metavar="N", help="with --studies: worker processes (default 2)")
     be.add_argument("--json", metavar="FILE", help="also write the JSON here")
     be.set_defaults(func=cmd_bench)
 

@@ -15,6 +15,7 @@ everything before a cut, and decodes both protobuf and the JSON channels of olde
 from __future__ import annotations
 
 import dataclasses
+import functools
 import heapq
 import io
 import json
@@ -36,6 +37,7 @@ from mcap.stream_reader import StreamReader
 
 import wipmj
 from wipmj.logs.live import LiveChannel, LiveServer
+from wipmj.logs.mcapfile import McapFile, message_records, record_starts
 from wipmj.logs.protowire import Encoder, Field, file_descriptor_set, message_class
 from wipmj.output import OutputError, check_replaceable, writing
 
@@ -124,7 +126,10 @@ def _tf_fields(child: str, parent: str) -> Field:
     )
 
 
+@functools.cache
 def git_commit() -> str:
+    """The checkout's commit ("" outside a git checkout), asked once per process: the code running
+    is the code this process loaded (and each log's header asked it anew: a fork and exec per episode)."""
     try:
         out = subprocess.run(
             ["git", "rev-parse", "HEAD"], capture_output=True, text=True, timeout=5, cwd=Path(__file__).resolve().parent
@@ -206,8 +211,6 @@ class FoxgloveSink:
         events=None,
         start_ns: int = 0,
     ):
-        import foxglove
-
         self.path = Path(path) if path is not None else None
         self.dt = dt
         self.log_every = max(1, int(log_every))
@@ -218,9 +221,9 @@ class FoxgloveSink:
         self._path_every = self.log_every * max(1, round(PATH_SPACING_S / (dt * self.log_every)))
         self._path_last = None  # the last point of the path so far
         self._path_blocks = 0
-        self._ctx = foxglove.Context()
         self.server = None
-        self._file = self._writer = None
+        self.live = serve is not None  # the runner's block length (runner.FILE_BLOCK_S for a file alone)
+        self._file = self._writer = None  # the file (_File) and its MCAP writer (mcapfile.McapFile)
         self._closed = False
         self._wall0 = None
         self._unflushed = 0
@@ -241,14 +244,10 @@ class FoxgloveSink:
     # --- set-up --------------------------------------------------------------------------------
 
     def _open_file(self, meta, true_estimates, scenario_text, model_xml) -> None:
-        import foxglove
         import mujoco
-        from foxglove.mcap import MCAPWriteOptions
 
         self._file = _File(self.path)
-        # One compression thread per file: batches write many logs at once on their own threads.
-        options = MCAPWriteOptions(chunk_size=CHUNK_BYTES, compression_threads=0, profile="")
-        self._writer = foxglove.open_mcap(self._file, context=self._ctx, writer_options=options)
+        self._writer = McapFile(self._file, library=f"wipmj/{wipmj.__version__}")
         self.meta = {
             "wipmj": wipmj.__version__,
             "log_format": FORMAT,
@@ -262,18 +261,10 @@ class FoxgloveSink:
             "true_estimates": json.dumps(list(true_estimates or [])),
             **{k: str(v) for k, v in meta.items()},
         }
-        self._writer.write_metadata("wipmj", self.meta)
+        self._writer.metadata("wipmj", self.meta)
         now = time.time_ns()
-        self._writer.attach(
-            log_time=now,
-            create_time=now,
-            name="scenario.toml",
-            media_type="application/toml",
-            data=scenario_text.encode(),
-        )
-        self._writer.attach(
-            log_time=now, create_time=now, name="model.xml", media_type="application/xml", data=model_xml.encode()
-        )
+        self._writer.attach("scenario.toml", "application/toml", scenario_text.encode(), log_time=now, create_time=now)
+        self._writer.attach("model.xml", "application/xml", model_xml.encode(), log_time=now, create_time=now)
 
     def _open_channels(self, contact: bool) -> None:
         import foxglove
@@ -284,7 +275,7 @@ class FoxgloveSink:
             for topic in ANALYTIC_ONLY_MISSING:
                 tables.pop(topic)
         tables["/adaptation"] = ("Adaptation", _adaptation_fields(self.estimate_names))
-        self._fields, self._channels, self._schemas = {}, {}, {}
+        self._fields, self._schemas = {}, {}
         self._encoder = None  # made from the first block's column widths
         for topic, (name, fields) in tables.items():
             self._fields[topic] = fields
@@ -297,11 +288,12 @@ class FoxgloveSink:
         # not from the block matrix: the robot once, the path a segment per block, the events as they come
         extra = {"/scene": SceneUpdate, "/path": SceneUpdate} | ({"/events": Log} if self._events else {})
         self._schemas.update((topic, cls.get_schema()) for topic, cls in extra.items())
-        for topic, schema in self._schemas.items():
-            self._channels[topic] = foxglove.Channel(
-                topic, schema=schema, message_encoding="protobuf", context=self._ctx
-            )
-        self._ids = {topic: i for i, topic in enumerate(self._channels, 1)}  # the live server's channel ids
+        # the channels' ids, in the file and on the live server alike
+        self._ids = {topic: i for i, topic in enumerate(self._schemas, 1)}
+        if self._writer is not None:
+            for topic, schema in self._schemas.items():
+                sid = self._writer.schema(schema.name, schema.encoding, bytes(schema.data))
+                assert self._writer.channel(topic, "protobuf", sid) == self._ids[topic]
 
     def _serve(self, host: str, port: int) -> None:
         channels = [
@@ -347,7 +339,8 @@ class FoxgloveSink:
 
     def _log_extra(self, topic: str, t_ns: int, payload: bytes) -> None:
         """A message not from the block matrix: to the file, and to the live clients (latched or not)."""
-        self._channels[topic].base.log(payload, t_ns, None)
+        if self._writer is not None:
+            self._writer.message(self._ids[topic], t_ns, payload)
         if self.server is not None:
             if topic in LATCHED:
                 self.server.latch(self._ids[topic], t_ns, payload)
@@ -396,31 +389,54 @@ class FoxgloveSink:
         events = self._events.block(rec, start, stop) if self._events is not None else []
         path = self._path(*path_points) if path_points is not None else None
         values, stamps = item if item is not None else (None, [])
-        encoded = self._encoder.encode(values) if item is not None else {}
         extras = sorted([(t_ns, "/events", msg) for t_ns, msg in map(self._event_message, events)]
                         + ([path] if path is not None else []), key=lambda x: x[0])  # fmt: skip
-        # the native call under Channel.log (bytes only: half the cost)
-        logs = [self._channels[topic].base.log for topic in encoded]
-        j = 0
-        for stamp, row in zip(stamps, zip(*encoded.values())):
-            while j < len(extras) and extras[j][0] <= stamp:
-                self._channels[extras[j][1]].base.log(extras[j][2], extras[j][0], None)
-                j += 1
-            for log, msg in zip(logs, row):
-                log(msg, stamp, None)
-        for t_ns, topic, payload in extras[j:]:
-            self._channels[topic].base.log(payload, t_ns, None)
+        if self._writer is not None:
+            self._write_file(values, stamps, extras)
         if self.server is not None:
+            encoded = self._encoder.encode(values) if item is not None else {}
             ids = [self._ids[topic] for topic in encoded]
             rows = [(stamp, tuple(zip(ids, row))) for stamp, row in zip(stamps, zip(*encoded.values()))]
             more = [(t_ns, ((self._ids[topic], payload),)) for t_ns, topic, payload in extras]
             self.server.publish(list(heapq.merge(rows, more, key=lambda r: r[0])))
-        self._unflushed += len(stamps)
-        if self._writer is not None and self._unflushed >= CHUNK_ROWS:
-            self._writer.flush()  # the chunk is on disk: a kill from here on loses only later rows
-            self._unflushed = 0
         if self._file is not None:
             self._file.check()
+
+    def _write_file(self, values, stamps: list[int], extras: list) -> None:
+        """The block's rows to the MCAP file as runs of Message records, in log-time order: each row's
+        messages in channel order, the extras (events, a path segment) before the first row not earlier
+        than them; a chunk ends after every CHUNK_ROWS rows (so a cut file loses at most that many)."""
+        n = len(stamps)
+        k = 0
+        if n:
+            raw, ends = self._encoder.encode_raw(values)
+            k = ends.shape[1]
+            channels = np.tile(np.array([self._ids[t] for t in self._encoder.keys]), n)
+            times = np.repeat(np.array(stamps, np.int64), k)
+            records = message_records(raw, ends.ravel(), channels, times)
+            starts = record_starts(ends.ravel())
+        # what happens before row j: (j, 0, extra) puts an extra there, (j, 1, None) ends the chunk
+        first_end = CHUNK_ROWS - self._unflushed
+        actions = [(int(np.searchsorted(stamps, e[0], side="left")) if n else 0, 0, e) for e in extras]
+        actions += [(j, 1, None) for j in range(first_end, n + 1, CHUNK_ROWS) if j > 0]
+        done = 0  # rows written
+        for j, ends_chunk, extra in sorted(actions, key=lambda a: a[:2]):
+            if j > done:
+                self._rows(records, starts, channels, times, done * k, j * k)
+                done = j
+            if ends_chunk:
+                self._writer.flush()
+                self._file.flush()  # the chunk is on disk: a kill from here on loses only later rows
+            else:
+                self._writer.message(self._ids[extra[1]], extra[0], extra[2])
+        if n > done:
+            self._rows(records, starts, channels, times, done * k, n * k)
+        self._unflushed = (self._unflushed + n) % CHUNK_ROWS if n else self._unflushed
+
+    def _rows(self, records, starts, channels, times, a: int, b: int) -> None:
+        """Messages a .. b-1 of the block's records to the file."""
+        lo, hi = starts[a], (starts[b] if b < len(starts) else len(records))
+        self._writer.add(records[lo:hi], starts[a:b] - lo, channels[a:b], times[a:b])
 
     def _event_message(self, event) -> tuple[int, bytes]:
         """(log time, the event as a foxglove.Log)."""
@@ -547,7 +563,7 @@ class FoxgloveSink:
         if not ends:
             return
         if self._writer is not None:
-            self._writer.flush()
+            self._writer.flush()  # the end events: a chunk of their own
         for t_ns, payload in map(self._event_message, ends):
             self._log_extra("/events", t_ns, payload)
 
@@ -568,7 +584,7 @@ class FoxgloveSink:
             return
         with self._failing():
             if summary is not None:
-                self._writer.write_metadata("summary", {"json": json.dumps(summary, default=str)})
+                self._writer.metadata("summary", {"json": json.dumps(summary, default=str)})
             self._writer.close()
             self._file.check()
             self._file.f.close()

@@ -105,16 +105,22 @@ class Encoder:
             else:
                 raise ValueError(f"unknown field kind {f.kind!r}")
 
-    def encode(self, values: np.ndarray) -> dict[str, list[bytes]]:
-        """The messages of each type for the n rows of `values` (n, m), as {key: n messages}."""
+    def encode_raw(self, values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(bytes, ends) of the n rows of `values` (n, m): every message back to back, row by row and in
+        each row in the order of the keys (uint8), and where each ends, ends[row, key]."""
         values = np.ascontiguousarray(values, dtype=np.float64)
         n = values.shape[0]
-        if n == 0:
-            return {k: [] for k in self.keys}
         out = np.empty(n * self._max_bytes, dtype=np.uint8)
         ends = np.empty((n, len(self.keys)), dtype=np.int64)
-        size = _encode_rows(self.ops, self.consts, self.gather, values, values.view(np.uint8), out, ends)
-        blob = out[:size].tobytes()
+        size = _encode_rows(self.ops, self.consts, self.gather, values, values.view(np.uint8), out, ends) if n else 0
+        return out[:size], ends
+
+    def encode(self, values: np.ndarray) -> dict[str, list[bytes]]:
+        """The messages of each type for the n rows of `values` (n, m), as {key: n messages}."""
+        if len(values) == 0:
+            return {k: [] for k in self.keys}
+        raw, ends = self.encode_raw(values)
+        blob = raw.tobytes()
         flat = ends.ravel().tolist()
         starts = [0, *flat[:-1]]
         k = len(self.keys)

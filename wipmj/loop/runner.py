@@ -1,6 +1,6 @@
 """Episode runner: one episode of the loop (wipmj.loop.engine), its blocks handed to the sinks.
 
-Each step is recorded into a buffer of one block (BLOCK_S of simulated time); nothing is encoded
+Each step is recorded into a buffer of one block (BLOCK_S or FILE_BLOCK_S of simulated time); nothing is encoded
 or logged inside the loop. At the end of each block the sinks get it, the running summary takes
 it in, and the kept arrays copy it (as many samples as the caller asks for), then the buffer is
 reused: memory does not grow with the duration. The controller runs at control_rate_hz (default:
@@ -66,7 +66,10 @@ class _catch_sigint:
             signal.signal(sig, previous)
 
 
-BLOCK_S = 0.25  # sinks receive the recorded arrays in blocks of this much simulated time
+BLOCK_S = 0.25  # sinks receive the recorded arrays in blocks of this much simulated time ...
+# ... or of this much when no sink is live (a file's writer pays per block: fewer, longer ones cost
+# less; a live view, or a sink that does not say it is not live, gets the shorter ones)
+FILE_BLOCK_S = 1.0
 # The arrays an Episode keeps at most (every step up to this, every m-th step beyond): 2e6
 # samples are ~0.5 GB (~1 GB with the sensor and MuJoCo columns a logging run records).
 MAX_KEPT_SAMPLES = 2_000_000
@@ -102,8 +105,8 @@ def run_episode(
     """Run one closed-loop episode; a fall or non-finite state ends it early with that status.
 
     Each sink's ``block(rec, start, stop)`` gets the recorded arrays of steps [start, stop)
-    (row 0 is step start) every BLOCK_S of simulated time (encoding happens there, off the
-    per-step path) and once more at the end; the arrays are reused after the call. The
+    (row 0 is step start) every BLOCK_S (FILE_BLOCK_S if no sink is live) of simulated time
+    (encoding happens there, off the per-step path) and once more at the end; the arrays are reused after the call. The
     summary (metrics.summarize) is computed as the episode runs; the Episode's arrays hold at
     most `keep` samples (every step if the episode has no more, else every m-th), none for
     keep=0, so memory stays constant at any duration. Ctrl-C ends the episode as "interrupted"
@@ -120,7 +123,8 @@ def run_episode(
         plant.set_friction(scenario.friction)
     # Sensors, contact forces and MuJoCo coordinates are only for logs: recorded on the steps a sink logs.
     record_every = math.gcd(*(getattr(s, "log_every", 1) for s in sinks)) if sinks else 0
-    block = max(1, int(round(BLOCK_S / dt)))
+    live = any(getattr(s, "live", True) for s in sinks)
+    block = max(1, int(round((BLOCK_S if live else FILE_BLOCK_S) / dt)))
     collect = _Collector(block, len(controller.state_names), sinks, dt, tl.steps, keep, record_every > 0)
     loop = Loop(plant, controller, scenario, tl, SensorModel(scenario.sensors), record_every, compiled)
     interrupted = _catch_sigint()

@@ -128,6 +128,7 @@ def _vector_env(num_envs: int = 8, steps: int = 500, threads: int = 2) -> float:
 # --- whole studies against their episodes run bare ---------------------------------------------
 
 SWEEP_VARY = ("alpha0_deg=uniform:5,15", "rider_mass_factor=uniform:0.8,1.2")
+SWEEP_CHUNK = 64  # sweep's default --chunk
 
 
 def _bare_episode(spec: tuple) -> str:
@@ -141,80 +142,69 @@ def _bare_episode(spec: tuple) -> str:
     return run_episode(plant, ctrl, sc).status
 
 
-def _bare_sweep_chunk(task: dict) -> int:
+def _bare_sweep_chunk(params: list[dict]) -> int:
     """Worker: one chunk of sweep variants through the batched runner, as sweep's workers run it,
     with nothing written; the number of episodes."""
-    sc = scenario.load(task["scenario"])
-    return len(batch.run_batch(sc, "backstepping", [batch.Variant(**v) for v in task["params"]], nthread=1))
+    sc = scenario.load("paper")
+    return len(batch.run_batch(sc, "backstepping", [batch.Variant(**v) for v in params], nthread=1))
 
 
-def _timed(fn) -> float:
+def bare(study: str, jobs: int, n_sweep: int, duration_s: float | None) -> None:
+    """The episodes of a study ("validate": --suite default, "claims", "sweep") run bare on a pool of
+    `jobs` workers: what bench.studies times against the command (python -m wipmj.studies.bench)."""
+    from wipmj.studies import claims, sweep, validate, workers
+
+    if study == "validate":
+        items = [(p, validate.case_model(s, None), c, s, duration_s, (), 1) for s, c in validate.plan("default", None)
+                 for p in validate.case_plants(validate.load_scenario(s))]  # fmt: skip
+        work = _bare_episode
+    elif study == "claims":
+        tasks = sorted(claims.plan(duration_s, 3 * duration_s if duration_s else None), key=lambda t: -t.duration_s)
+        items = [(t.plant, None, claims.CONTROLLER, t.scenario, t.duration_s, t.overrides, t.divisor) for t in tasks]
+        work = _bare_episode
+    else:
+        design = sweep.design(dict(sweep.parse_spec(v) for v in SWEEP_VARY), n_sweep, 0)
+        items = [design[i : i + SWEEP_CHUNK] for i in range(0, len(design), SWEEP_CHUNK)]
+        work = _bare_sweep_chunk
+    with workers.pool(workers.cap(jobs, len(items))) as pool:
+        list(pool.map(work, items))
+
+
+def _timed(argv: list[str]) -> float:
+    """Wall seconds of a fresh Python process running argv (its output discarded); it must end with
+    exit 0 or 1 (a check failed: the default suite has two findings that fail by design)."""
+    import subprocess
+    import sys
+
     t0 = time.perf_counter()
-    fn()
+    r = subprocess.run([sys.executable, *argv], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    if r.returncode not in (0, 1):
+        raise RuntimeError(f"{' '.join(argv)} ended with exit {r.returncode}: {r.stderr.strip()[-500:]}")
     return time.perf_counter() - t0
 
 
-def _bare(work, items, jobs: int) -> float:
-    """Wall seconds of the items through `work` on a pool of `jobs` workers (pool start included)."""
-    from wipmj.studies import workers
-
-    def go():
-        with workers.pool(workers.cap(jobs, len(items))) as pool:
-            list(pool.map(work, items))
-
-    return _timed(go)
-
-
-def _command(argv: list[str]) -> float:
-    """Wall seconds of a wipmj command run in this process, its terminal output discarded."""
-    import contextlib
-    import io
-
-    from wipmj.cli import main
-
-    def go():
-        with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
-            main([*argv, "--quiet"])
-
-    return _timed(go)
-
-
 def studies(repeats: int = 3, jobs: int = 2, n_sweep: int = 200, duration_s: float | None = None) -> dict:
-    """validate --suite default, validate --suite claims and a n_sweep-episode sweep, end to end (the
-    command in this process: its episodes, logs, figures and reports), each against the same episodes
-    run bare on a pool of as many workers, side by side, interleaved; duration_s shortens every
-    episode (a quick check of this code; the figures quoted are at the suites' own durations)."""
-    from wipmj.studies import claims, sweep, validate
-
+    """`wipmj validate --suite default`, `wipmj validate --suite claims` and a n_sweep-episode `wipmj
+    sweep`, each end to end (a fresh process: start, imports, episodes, logs, figures, reports) against
+    the same episodes run bare in a fresh process on a pool of as many workers (bare()), side by side,
+    interleaved; duration_s shortens every episode (a quick check of this code: the figures quoted
+    are at the suites' own durations)."""
     cut = ["--duration", f"{duration_s:g}"] if duration_s else []
-    validate_eps = [
-        (p, validate.case_model(s, None), c, s, duration_s, (), 1)
-        for s, c in validate.plan("default", None)
-        for p in validate.case_plants(validate.load_scenario(s))
-    ]
-    claims_eps = [
-        (t.plant, None, claims.CONTROLLER, t.scenario, t.duration_s, t.overrides, t.divisor)
-        for t in sorted(claims.plan(duration_s, 3 * duration_s if duration_s else None), key=lambda t: -t.duration_s)
-    ]
-    design = sweep.design(dict(sweep.parse_spec(v) for v in SWEEP_VARY), n_sweep, 0)
-    chunk = 64  # sweep's default
-    sweep_chunks = [{"scenario": "paper", "params": design[i : i + chunk]} for i in range(0, len(design), chunk)]
     vary = [a for v in SWEEP_VARY for a in ("--vary", v)]
     times: dict[str, list[float]] = {k: [] for k in ("validate", "validate_bare", "claims", "claims_bare", "sweep",
                                                      "sweep_bare")}  # fmt: skip
-    _episode("mujoco", 0.1)  # load the compiled engine before timing anything (the pools fork from here)
     with tempfile.TemporaryDirectory() as tmp:
+        commands = {
+            "validate": ["validate", "--suite", "default", *cut, "--out", f"{tmp}/v"],
+            "claims": ["validate", "--suite", "claims", *cut, "--out", f"{tmp}/c"],
+            "sweep": ["sweep", "paper", "--n", str(n_sweep), *vary, "--out", f"{tmp}/s"],
+        }
         for _ in range(repeats):
-            out = Path(tmp)
-            times["validate"].append(_command(["validate", "--suite", "default", "--jobs", str(jobs), *cut,
-                                               "--out", str(out / "v"), "--force"]))  # fmt: skip
-            times["validate_bare"].append(_bare(_bare_episode, validate_eps, jobs))
-            times["claims"].append(_command(["validate", "--suite", "claims", "--jobs", str(jobs), *cut,
-                                             "--out", str(out / "c"), "--force"]))  # fmt: skip
-            times["claims_bare"].append(_bare(_bare_episode, claims_eps, jobs))
-            times["sweep"].append(_command(["sweep", "paper", "--n", str(n_sweep), *vary, "--jobs", str(jobs),
-                                            "--out", str(out / "s"), "--force"]))  # fmt: skip
-            times["sweep_bare"].append(_bare(_bare_sweep_chunk, sweep_chunks, jobs))
+            for study, argv in commands.items():
+                ran = ["-m", "wipmj", *argv, "--jobs", str(jobs), "--force", "--quiet"]
+                times[study].append(_timed(ran))
+                times[f"{study}_bare"].append(_timed(["-m", "wipmj.studies.bench", study, str(jobs), str(n_sweep),
+                                                      str(duration_s or 0)]))  # fmt: skip
 
     def ratio(study):  # the median of each repeat's own ratio (its two runs are seconds apart)
         return statistics.median(a / b for a, b in zip(times[study], times[f"{study}_bare"]))
@@ -322,3 +312,10 @@ def run(repeats: int = 3, seconds: float = 20.0, n_batch: int = 32, nthread: int
             "engine": "compiled (wipmj.loop.engine) unless named python",
         },
     }
+
+
+if __name__ == "__main__":  # bench.studies' bare side: python -m wipmj.studies.bench STUDY JOBS N_SWEEP DURATION_S
+    import sys
+
+    name, n_jobs, n, cut_s = sys.argv[1], int(sys.argv[2]), int(sys.argv[3]), float(sys.argv[4])
+    bare(name, n_jobs, n, cut_s or None)

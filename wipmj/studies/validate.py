@@ -376,6 +376,8 @@ def run_suite(
             lost = []
             with workers.pool(workers.cap(jobs, len(pending))) as pool:
                 futures = {pool.submit(run_case, t): t for t in pending}
+                if figures != "none":  # gaps.png's matplotlib (~0.8 s): imported while the workers run, forked
+                    import wipmj.studies.plots  # noqa: F401
                 for fut in workers.completed(futures):
                     try:
                         r = fut.result()
