@@ -4,11 +4,12 @@ Every channel is protobuf: the robot's pose as the official foxglove.FrameTransf
 foxglove.SceneUpdate, our own channels (wipmj.Truth, ...) with schemas built from the field tables
 below, so a viewer decodes and plots every field by name. The scenario and the MJCF are attachments,
 the run's settings and summary are metadata. Messages are encoded a whole runner block at a time
-from the recorded arrays (wipmj/logs/protowire.py) and written by foxglove-sdk's MCAP writer; the same
-foxglove Context serves a WebSocket server when streaming live (docs/logging.md).
+from the recorded arrays (wipmj/logs/protowire.py) and written by our MCAP writer
+(wipmj/logs/mcapfile.py); the same messages go to our WebSocket server when streaming live
+(wipmj/logs/live.py, docs/logging.md).
 
-Each runner block (0.25 s of simulated time) ends a chunk, so a run killed mid-way leaves a file
-readable up to its last complete chunk. Reading uses mcap's streaming reader, which recovers
+A chunk ends every CHUNK_ROWS logged steps, so a run killed mid-way leaves a file readable up to
+its last complete chunk. Reading uses mcap's streaming reader, which recovers
 everything before a cut, and decodes both protobuf and the JSON channels of older logs.
 """
 
