@@ -50,6 +50,7 @@ MODULES = {
     "controllers/mrac.py": ["test_zoo.py"],
     "wipmj/studies/sweep.py": ["test_sweep.py"],
     "wipmj/logs/protowire.py": ["test_protowire.py", "test_viewer_schemas.py", "test_logging.py"],
+    "wipmj/logs/mcapfile.py": ["test_mcapfile.py", "test_logging.py", "test_viewer_schemas.py"],
     "wipmj/logs/mcaplog.py": [
         "test_logging.py",
         "test_hostile_logs.py",

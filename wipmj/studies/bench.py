@@ -206,13 +206,14 @@ def studies(repeats: int = 3, jobs: int = 2, n_sweep: int = 200, duration_s: flo
                 times[f"{study}_bare"].append(_timed(["-m", "wipmj.studies.bench", study, str(jobs), str(n_sweep),
                                                       str(duration_s or 0)]))  # fmt: skip
 
-    def ratio(study):  # the median of each repeat's own ratio (its two runs are seconds apart)
-        return statistics.median(a / b for a, b in zip(times[study], times[f"{study}_bare"]))
+    def ratios(study):  # each repeat's own ratio (its two runs are seconds apart)
+        return [a / b for a, b in zip(times[study], times[f"{study}_bare"])]
 
     return {
-        "validate_vs_bare": ratio("validate"),
-        "claims_vs_bare": ratio("claims"),
-        "sweep_vs_bare": ratio("sweep"),
+        "validate_vs_bare": statistics.median(ratios("validate")),
+        "claims_vs_bare": statistics.median(ratios("claims")),
+        "sweep_vs_bare": statistics.median(ratios("sweep")),
+        "study_ratios_by_repeat": {study: ratios(study) for study in commands},
         "study_seconds": {k: statistics.median(v) for k, v in times.items()},
         "study_settings": {
             "repeats": repeats,
