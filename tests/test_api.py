@@ -141,6 +141,8 @@ def test_validate_takes_controllers_and_refuses_what_workers_cannot_build(tmp_pa
         api.validate("paper", tmp_path / "a", controllers=[cls(api.load_robot().params, {})])
     with pytest.raises(ValueError, match="expected a non-empty list"):
         api.validate("paper", tmp_path / "b", controllers="lqr")
+    with pytest.raises(ValueError, match="figures 'some': expected one of none, failed, all"):
+        api.validate("paper", tmp_path / "c", figures="some")
 
     def local(params, config):  # not reachable by module and name from a worker
         return cls(params, config)

@@ -323,13 +323,16 @@ def validate(
     robot: Robot | None = None,
     jobs: int = 2,
     controllers: list | None = None,
+    figures: str | None = None,
 ) -> dict:
-    """Run a validation suite (as ``wipmj validate --suite SUITE --out OUT --force [--controller C ...]``)
-    and return its report.
+    """Run a validation suite (as ``wipmj validate --suite SUITE --out OUT --force [--controller C ...]
+    [--figures F]``) and return its report.
 
     controllers : each a name, "FILE.py:NAME", "package.module:NAME", or a class or factory defined at
         the top level of a module (worker processes import it from there); default: the suite's own.
         The claims suite takes one, a controller of the paper's law.
+    figures : "none", "failed" or "all": whose figures are drawn (default: the failed cases', all the
+        claims' for the claims suite).
 
     Writes report.json, report.md, figures and logs to `out` like the command line; ValueError for
     an unknown suite or a model, scenario or controller it refuses.
@@ -341,6 +344,8 @@ def validate(
 
     if suite != "claims" and suite not in suites.SUITES:
         raise ValueError(f"suite {suite!r}: expected one of {', '.join(suites.SUITES)}, claims")
+    if figures not in (None, *suites.FIGURES):
+        raise ValueError(f"figures {figures!r}: expected one of {', '.join(suites.FIGURES)}")
     specs = None
     if controllers is not None:
         if isinstance(controllers, str) or not isinstance(controllers, list | tuple) or not controllers:
@@ -361,8 +366,10 @@ def validate(
         if suite == "claims":
             controller = specs[0] if specs else claim_checks.CONTROLLER
             claim_checks.check_controller(controller, model_path)
-            study.claims(out, model_path=model_path, jobs=jobs, progress=None, controller=controller)
+            study.claims(out, model_path=model_path, jobs=jobs, progress=None, controller=controller,
+                         figures=figures or "all")  # fmt: skip
         else:
             study.forget_cases(out)
-            study.validate(suite, out, model=model_path, jobs=jobs, progress=None, controllers=specs)
+            study.validate(suite, out, model=model_path, jobs=jobs, progress=None, controllers=specs,
+                           figures=figures or "failed")  # fmt: skip
     return json.loads((out / "report.json").read_text())  # as the file has it (JSON types, NaN as null)
