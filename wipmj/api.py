@@ -277,6 +277,9 @@ def run(
     if engine not in ENGINES:
         raise ValueError(f"engine {engine!r}: expected one of {', '.join(ENGINES)}")
     robot = robot or load_robot()
+    from wipmj.loop.engine import announce_compilation
+
+    announce_compilation()  # a cold cache: said before anything compiles (the plant's settle does)
     the_plant = plants.make_plant(plant, robot.path, sc)
     timeline.check(sc, the_plant.dt, log_rate_hz)
     ctrl = make_controller(controller, Robot(robot.path, the_plant.params), sc)

@@ -86,6 +86,7 @@ class WheeledPendulumEnv(gymnasium.Env):
             raise ValueError(f"observation {observation!r}: expected one of {', '.join(map(repr, OBSERVATIONS))}")
         self.observation, self.normalize_actions = observation, bool(normalize_actions)
         self.plant_name, self.model_path, self.render_mode = plant, model, render_mode
+        engine.announce_compilation()  # a cold cache: said before anything compiles (the plant's settle does)
         self.plant = plants.make_plant(plant, model, self.scenario)
         p = self.plant.params
         self.dt, self.tau_max = self.plant.dt, p.tau_max
