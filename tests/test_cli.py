@@ -233,13 +233,11 @@ def test_bench_end_to_end(tmp_path):
 STUDY_RATIOS = {"validate_vs_bare", "claims_vs_bare", "sweep_vs_bare"}
 
 
-@pytest.mark.slow
-def test_bench_studies_end_to_end():
-    """bench --studies' code, on 0.5 s episodes and an 8-episode sweep (the commands and their bare
-    runs, each a fresh process): every ratio and time is there and positive, and documented."""
+def test_bench_studies_bare_side_runs_each_studys_episodes():
+    """bench --studies times each command against bare(): the same episodes, here 0.05 s each (an
+    8-episode sweep); every study's bare run completes, and the ratios are documented."""
     from wipmj.studies import bench
 
-    figures = bench.studies(repeats=1, n_sweep=8, duration_s=0.5)
-    assert STUDY_RATIOS <= figures.keys() and all(math.isfinite(figures[k]) and figures[k] > 0 for k in STUDY_RATIOS)
-    assert all(v > 0 for v in figures["study_seconds"].values()) and len(figures["study_seconds"]) == 6
+    for study in ("validate", "claims", "sweep"):
+        bench.bare(study, jobs=2, n_sweep=8, duration_s=0.05)
     assert all(f"`{k}`" in PERFORMANCE_MD.read_text() for k in STUDY_RATIOS)

@@ -126,7 +126,7 @@ def _subscribe_all(ws, channels: dict[int, str]) -> dict[int, str]:
     return subs
 
 
-@pytest.mark.parametrize("seconds", [8, pytest.param(20, marks=pytest.mark.slow)])
+@pytest.mark.parametrize("seconds", [8])  # 20 s ran too (issue 27's note) and told nothing more: CI time
 def test_live_at_the_full_rate_loses_nothing_and_serves_late_and_old_clients(tmp_path, seconds):
     """Three clients of one full-rate run: one reads everything (it must get every message the MCAP
     of the same run holds, in time order, after clock messages); one connects 5 s in offering only
