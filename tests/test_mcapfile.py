@@ -53,6 +53,8 @@ def test_every_message_reads_back_with_its_channel_and_time_and_the_summary_coun
     # a channel without a message is not in the file; its schema neither
     assert sorted(c.topic for c in summary.channels.values()) == ["/a", "/b"] and len(summary.schemas) == 2
     assert (summary.statistics.message_start_time, summary.statistics.message_end_time) == (0, 4005)
+    assert (summary.statistics.schema_count, summary.statistics.channel_count) == (2, 2)
+    assert (summary.statistics.attachment_count, summary.statistics.metadata_count) == (1, 1)
     assert [m.name for m in reader.iter_metadata()] == ["run"] and next(reader.iter_attachments()).data == b"hello"
 
 
@@ -87,3 +89,14 @@ def test_a_file_cut_mid_way_reads_up_to_its_last_whole_chunk():
     except Exception:  # noqa: BLE001 - the cut: whatever the reader raises there
         pass
     assert [c.message_start_time for c in chunks] == [0, 1000]  # the two before it, whole
+
+
+def test_an_empty_block_adds_nothing_and_a_file_without_messages_is_whole():
+    f = io.BytesIO()
+    w = McapFile(f, library="test")
+    w.channel("/a", "protobuf", w.schema("s", "protobuf", b""))
+    w.add(np.zeros(0, np.uint8), np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0, np.int64))
+    w.flush()
+    w.close()
+    summary = make_reader(io.BytesIO(f.getvalue())).get_summary()
+    assert summary.statistics.message_count == 0 and summary.statistics.chunk_count == 0 and not summary.channels

@@ -10,7 +10,7 @@ import sys
 import pytest
 
 from tests import hand
-from wipmj import catalog
+from wipmj import catalog, progress
 from wipmj.cli import main
 from wipmj.logs.mcaplog import read_log
 from wipmj.robot import plants
@@ -187,7 +187,7 @@ def test_figures_none_or_all(tmp_path, figures):
     assert ("figure" in report["cases"][0]) == (figures == "all")
 
 
-def test_a_case_is_its_episodes_run_here_to_the_last_digit(tmp_path):
+def test_a_case_is_its_episodes_run_here_to_the_last_digit(tmp_path, monkeypatch):
     """The report's numbers for a case equal its three episodes run in this process and compared
     directly (metrics.summarize, compare.gap): the worker, its JSON and the report change no digit."""
     from wipmj import assembly, scenario
@@ -196,7 +196,10 @@ def test_a_case_is_its_episodes_run_here_to_the_last_digit(tmp_path):
     from wipmj.studies import compare
 
     out = tmp_path / "v"
+    asked = []
+    monkeypatch.setattr(validate, "bar", lambda *a, enabled: asked.append(enabled) or progress.bar(*a, enabled=enabled))
     report = validate.run_suite("ci", out, None, jobs=1, cases=["payload/backstepping"], duration_s=3.0, progress=None)
+    assert asked == [False]  # progress=None: no progress bar
     (case,) = report["cases"]
     sc = scenario.replace_duration(scenario.load("payload"), 3.0)
     eps = {p: run_episode(*assembly.build(p, None, "backstepping", sc), sc) for p in PLANTS}

@@ -134,6 +134,8 @@ class McapFile:
         the i-th, on channels[i] at times[i]."""
         if len(starts) == 0:
             return
+        if not len(starts) == len(channels) == len(times):
+            raise ValueError(f"{len(starts)} records, {len(channels)} channels and {len(times)} times")
         self._declare(np.asarray(channels))
         self._parts.append(records.tobytes() if isinstance(records, np.ndarray) else records)
         self._index.append((np.asarray(channels), np.asarray(times, np.uint64), np.asarray(starts) + self._size))
