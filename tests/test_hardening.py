@@ -296,3 +296,16 @@ def test_inspect_into_a_closed_pipe_ends_quietly():
     log = Path(__file__).resolve().parent / "data" / "wipmj-0.1-json.mcap"
     r = subprocess.run(f"{sys.executable} -m wipmj inspect {log} | head -1", shell=True, capture_output=True, text=True)
     assert r.returncode == 0 and "Traceback" not in r.stderr and r.stdout.count("\n") == 1
+
+
+def test_forked_workers_see_the_parents_data_and_give_their_results_in_order():
+    """workers.forked (the claims' figures): closures over data the workers inherit, run in other
+    processes, their results in the order of the tasks."""
+    from wipmj.studies import workers
+
+    data = {k: list(range(k)) for k in range(6)}  # never pickled: only the results come back
+    tasks = [lambda k=k: (os.getpid(), sum(data[k])) for k in range(6)]
+    results = workers.forked(tasks, jobs=2)
+    assert [s for _, s in results] == [0, 0, 1, 3, 6, 10]
+    assert os.getpid() not in {pid for pid, _ in results}
+    assert workers.forked(tasks[:1], jobs=2) == [(os.getpid(), 0)]  # one task: run here

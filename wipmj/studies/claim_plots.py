@@ -24,15 +24,15 @@ def _save(fig, path: Path) -> str:
     return path.name
 
 
-def plot_all(episodes: dict, ctrl_for, out: Path, ids: set[str] | None = None) -> dict[str, str]:
+def plot_all(episodes: dict, ctrl_for, out: Path, ids: set[str] | None = None, jobs: int = 1) -> dict[str, str]:
     """Write the figure of every claim whose episodes ran (claims --case runs some) into out, or of
-    those among ids (a figure showing several claims is drawn for any of them); returns claim id ->
-    file name."""
+    those among ids (a figure showing several claims is drawn for any of them), the figures shared
+    among `jobs` forked workers; returns claim id -> file name."""
+    from wipmj.studies import workers
 
     def wanted(*cids: str) -> bool:
         return ids is None or bool(ids.intersection(cids))
 
-    names = {}
     ran = {key for (key, _), ep in episodes.items() if ep is not None and ep.n > 1}
     series = {}
     for plant in PLANTS:
@@ -45,40 +45,51 @@ def plot_all(episodes: dict, ctrl_for, out: Path, ids: set[str] | None = None) -
         ident = claims.identity(ctrl_for(plant, ()), runs)
         if ident is not None:
             identities[plant] = ident
-    for cid, k in (("theorem1-lyapunov", "2"), ("theorem2-lyapunov", "4")):
-        if not identities:
-            break
-        if not wanted(cid):
-            continue
-        fig, axes = plt.subplots(1, 2, figsize=(11, 4))
-        for plant, s in identities.items():
-            axes[0].plot(s["t"], s[f"V{k}"] - s[f"N{k}"], color=COLORS[plant], label=plant)
-            scale = max(float(s[f"D{k}"][-1]), 1e-300)
-            axes[1].semilogy(s["t"], np.abs(s[f"R{k}"]) / scale + 1e-12, color=COLORS[plant], lw=0.8, ls=":")
-            axes[1].semilogy(s["t"], np.abs(s[f"Rinf{k}"]) / scale + 1e-12, color=COLORS[plant], label=plant)
-        axes[1].axhline(claims.IDENTITY_TOL, color="k", ls="--", lw=0.8)
-        axes[0].set_title(f"V{k}(t) minus the integral of the terms the theorem neglects", fontsize=9)
-        axes[1].set_title(
-            "|identity residual| / dissipation: at h -> 0 (solid), at the model's step (dotted), limit (dashed)",
-            fontsize=8,
-        )
-        for ax in axes:
-            ax.set_xlabel("time [s]")
-            ax.grid(alpha=0.3)
-        axes[0].legend(fontsize=8, loc="upper right")
-        names[cid] = _save(fig, out / f"{cid}.png")
-
+    groups = [
+        lambda names, cid=cid, k=k: _lyapunov(identities, cid, k, out, names)
+        for cid, k in (("theorem1-lyapunov", "2"), ("theorem2-lyapunov", "4"))
+        if identities and wanted(cid)
+    ]
     if series and wanted("tracking-converges"):
-        _tracking(series, out, names)
+        groups.append(lambda names: _tracking(series, out, names))
     if series and wanted("l2-bound"):
-        _l2(series, ctrl_for, out, names)
+        groups.append(lambda names: _l2(series, ctrl_for, out, names))
     if ran & {"long", "long-noisy"} and wanted("theorem1-bounded", "theorem2-bounded", "theorem3-bounded-signals"):
-        _bounded(episodes, ctrl_for, out, names)
+        groups.append(lambda names: _bounded(episodes, ctrl_for, out, names))
     if any(key.startswith("fraction=") for key in ran) and wanted("remark3-no-prior"):
-        _no_prior(episodes, out, names)
+        groups.append(lambda names: _no_prior(episodes, out, names))
     if any(key.startswith("gain:") for key in ran) and wanted("remark-gains"):
-        _gains(episodes, out, names)
-    return names
+        groups.append(lambda names: _gains(episodes, out, names))
+
+    def drawn(group):  # a group's figures -> {claim id: file name}
+        def draw():
+            names = {}
+            group(names)
+            return names
+
+        return draw
+
+    return {k: v for part in workers.forked([drawn(g) for g in groups], jobs) for k, v in part.items()}
+
+
+def _lyapunov(identities, cid, k, out, names) -> None:
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
+    for plant, s in identities.items():
+        axes[0].plot(s["t"], s[f"V{k}"] - s[f"N{k}"], color=COLORS[plant], label=plant)
+        scale = max(float(s[f"D{k}"][-1]), 1e-300)
+        axes[1].semilogy(s["t"], np.abs(s[f"R{k}"]) / scale + 1e-12, color=COLORS[plant], lw=0.8, ls=":")
+        axes[1].semilogy(s["t"], np.abs(s[f"Rinf{k}"]) / scale + 1e-12, color=COLORS[plant], label=plant)
+    axes[1].axhline(claims.IDENTITY_TOL, color="k", ls="--", lw=0.8)
+    axes[0].set_title(f"V{k}(t) minus the integral of the terms the theorem neglects", fontsize=9)
+    axes[1].set_title(
+        "|identity residual| / dissipation: at h -> 0 (solid), at the model's step (dotted), limit (dashed)",
+        fontsize=8,
+    )
+    for ax in axes:
+        ax.set_xlabel("time [s]")
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=8, loc="upper right")
+    names[cid] = _save(fig, out / f"{cid}.png")
 
 
 def _tracking(series, out, names) -> None:

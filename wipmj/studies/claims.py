@@ -589,7 +589,7 @@ def run(
     figures: str = "all",
 ) -> dict:
     """Run every episode, evaluate the claims, and with draw(episodes, ctrl_for, figures directory,
-    claim ids) -> {claim id: file name} (claim_plots.plot_all, which reads this module) write the
+    claim ids, jobs=jobs) -> {claim id: file name} (claim_plots.plot_all, which reads this module) write the
     figures of all claims, of those that do not hold (figures="failed") or none; returns the report."""
     if figures not in ("none", "failed", "all"):
         raise ValueError(f"figures {figures!r}: expected none, failed or all")
@@ -625,7 +625,7 @@ def run(
         figures_dir = out_dir / "figures"
         figures_dir.mkdir(parents=True, exist_ok=True)
         drawn = draw(episodes, ctrl_for, figures_dir,
-                     {r["id"] for r in rows if figures == "all" or r["holds"] is False})  # fmt: skip
+                     {r["id"] for r in rows if figures == "all" or r["holds"] is False}, jobs=jobs)  # fmt: skip
         for r in rows:
             r["figure"] = f"figures/{drawn[r['id']]}" if r["id"] in drawn else None
     must_hold = [r for r in rows if r["holds"] is False and r["plant"] == "paper" and r["id"] in MUST_HOLD]

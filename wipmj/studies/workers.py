@@ -56,6 +56,35 @@ def pool(jobs: int):
     running.shutdown(wait=True)
 
 
+_FORKED: list | None = None  # the tasks forked() hands its workers (inherited through fork, never pickled)
+
+
+def _run_forked(i: int):
+    return _FORKED[i]()
+
+
+def forked(tasks: list, jobs: int) -> list:
+    """The results of the callables, in order, run on up to `jobs` forked workers: closures over this
+    process's data (a study's episodes), which each worker inherits instead of receiving it pickled;
+    only the results come back. One task, or one job, runs here."""
+    global _FORKED
+    if jobs <= 1 or len(tasks) <= 1:
+        return [task() for task in tasks]
+    _FORKED = tasks
+    running = concurrent.futures.ProcessPoolExecutor(
+        cap(jobs, len(tasks)), mp_context=multiprocessing.get_context("fork"), initializer=_die_with_parent
+    )
+    try:
+        results = list(running.map(_run_forked, range(len(tasks))))
+    except BaseException:
+        stop(running)
+        raise
+    finally:
+        _FORKED = None
+    running.shutdown(wait=True)
+    return results
+
+
 def cap(jobs: int, tasks: int) -> int:
     """No more workers than tasks (at least one)."""
     return max(1, min(jobs, tasks))
