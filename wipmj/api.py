@@ -341,14 +341,14 @@ def validate(
     an unknown suite or a model, scenario or controller it refuses.
     """
     from wipmj import output, plugins
+    from wipmj.studies import FIGURES, study
     from wipmj.studies import claims as claim_checks
-    from wipmj.studies import study
     from wipmj.studies import validate as suites
 
     if suite != "claims" and suite not in suites.SUITES:
         raise ValueError(f"suite {suite!r}: expected one of {', '.join(suites.SUITES)}, claims")
-    if figures not in (None, *suites.FIGURES):
-        raise ValueError(f"figures {figures!r}: expected one of {', '.join(suites.FIGURES)}")
+    if figures not in (None, *FIGURES):
+        raise ValueError(f"figures {figures!r}: expected one of {', '.join(FIGURES)}")
     specs = None
     if controllers is not None:
         if isinstance(controllers, str) or not isinstance(controllers, list | tuple) or not controllers:

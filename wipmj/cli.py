@@ -731,6 +731,8 @@ def _add_run(sub) -> None:
 
 
 def _add_validate(sub) -> None:
+    from wipmj.studies import FIGURES
+
     va = sub.add_parser(
         "validate",
         help="run a validation suite: analytic model against contact physics",
@@ -781,7 +783,7 @@ def _add_validate(sub) -> None:
     va.add_argument("--json", metavar="FILE", help="also write report.json here")
     va.add_argument(
         "--figures",
-        choices=("none", "failed", "all"),
+        choices=FIGURES,
         help="which figures to draw: a case's (or a claim's) time series for none, the failed ones or all "
         "(default: failed for the scenario suites, as report.md shows them; all for --suite claims)",
     )

@@ -92,7 +92,7 @@ class McapFile:
         self._counts: dict[int, int] = {}
         self._first = self._last = None  # log times of the file's messages
         self._chunks = self._attachments = self._metadata = 0
-        self._parts: list[bytes] = []  # the chunk being filled: its records, and their index entries
+        self._parts: list = []  # the chunk being filled: its records (arrays or bytes), and their index entries
         self._index: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
         self._size = 0
         self._zstd = zstandard.ZstdCompressor(level=1)  # 2x as fast as the default level, 5 % larger
@@ -137,16 +137,16 @@ class McapFile:
         if not len(starts) == len(channels) == len(times):
             raise ValueError(f"{len(starts)} records, {len(channels)} channels and {len(times)} times")
         self._declare(np.asarray(channels))
-        self._parts.append(records.tobytes() if isinstance(records, np.ndarray) else records)
+        self._parts.append(records)  # joined at flush (bytes.join takes an array as it is: no copy here)
         self._index.append((np.asarray(channels), np.asarray(times, np.uint64), np.asarray(starts) + self._size))
         self._size += len(self._parts[-1])
 
     def message(self, channel: int, log_time: int, data: bytes) -> None:
         """One message (a block's extras: the scene, an event, a path segment)."""
         payload = np.frombuffer(data, np.uint8)
-        one = np.array([len(payload)])
-        self.add(message_records(payload, one, np.array([channel]), np.array([log_time])), np.zeros(1, np.int64),
-                 np.array([channel]), np.array([log_time]))  # fmt: skip
+        channels, times = np.array([channel]), np.array([log_time])
+        self.add(message_records(payload, np.array([len(payload)]), channels, times), np.zeros(1, np.int64), channels,
+                 times)  # fmt: skip
 
     def flush(self) -> None:
         """End the chunk being filled (if it holds anything) and write it with its message indexes."""

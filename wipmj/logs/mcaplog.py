@@ -43,7 +43,6 @@ from wipmj.logs.protowire import Encoder, Field, file_descriptor_set, message_cl
 from wipmj.output import OutputError, check_replaceable, writing
 
 MAGIC = b"\x89MCAP0\r\n"
-CHUNK_BYTES = 8 * 1024 * 1024  # chunks end after CHUNK_ROWS; the size limit only splits a larger one
 # A chunk ends once it holds this many logged steps (whole runner blocks): 0.25 s of simulated time
 # at the full rate, 25 s at 10 Hz. A kill loses at most the chunk being filled; the writer keeps one
 # index entry per chunk in memory until the file ends, so chunks this size keep a day-long log's
@@ -294,7 +293,8 @@ class FoxgloveSink:
         if self._writer is not None:
             for topic, schema in self._schemas.items():
                 sid = self._writer.schema(schema.name, schema.encoding, bytes(schema.data))
-                assert self._writer.channel(topic, "protobuf", sid) == self._ids[topic]
+                cid = self._writer.channel(topic, "protobuf", sid)
+                assert cid == self._ids[topic]
 
     def _serve(self, host: str, port: int) -> None:
         channels = [
@@ -392,10 +392,11 @@ class FoxgloveSink:
         values, stamps = item if item is not None else (None, [])
         extras = sorted([(t_ns, "/events", msg) for t_ns, msg in map(self._event_message, events)]
                         + ([path] if path is not None else []), key=lambda x: x[0])  # fmt: skip
+        raw, ends = self._encoder.encode_raw(values) if stamps else (None, None)  # once, for the file and live
         if self._writer is not None:
-            self._write_file(values, stamps, extras)
+            self._write_file(raw, ends, stamps, extras)
         if self.server is not None:
-            encoded = self._encoder.encode(values) if item is not None else {}
+            encoded = self._encoder.split(raw, ends) if stamps else {}
             ids = [self._ids[topic] for topic in encoded]
             rows = [(stamp, tuple(zip(ids, row))) for stamp, row in zip(stamps, zip(*encoded.values()))]
             more = [(t_ns, ((self._ids[topic], payload),)) for t_ns, topic, payload in extras]
@@ -403,14 +404,14 @@ class FoxgloveSink:
         if self._file is not None:
             self._file.check()
 
-    def _write_file(self, values, stamps: list[int], extras: list) -> None:
-        """The block's rows to the MCAP file as runs of Message records, in log-time order: each row's
-        messages in channel order, the extras (events, a path segment) before the first row not earlier
-        than them; a chunk ends after every CHUNK_ROWS rows (so a cut file loses at most that many)."""
+    def _write_file(self, raw, ends, stamps: list[int], extras: list) -> None:
+        """The block's rows (protowire.Encoder.encode_raw's bytes and ends) to the MCAP file as runs of
+        Message records, in log-time order: each row's messages in channel order, the extras (events, a
+        path segment) before the first row not earlier than them; a chunk ends after every CHUNK_ROWS
+        rows (so a cut file loses at most that many)."""
         n = len(stamps)
         k = 0
         if n:
-            raw, ends = self._encoder.encode_raw(values)
             k = ends.shape[1]
             channels = np.tile(np.array([self._ids[t] for t in self._encoder.keys]), n)
             times = np.repeat(np.array(stamps, np.int64), k)
@@ -418,7 +419,7 @@ class FoxgloveSink:
             starts = record_starts(ends.ravel())
         # what happens before row j: (j, 0, extra) puts an extra there, (j, 1, None) ends the chunk
         first_end = CHUNK_ROWS - self._unflushed
-        actions = [(int(np.searchsorted(stamps, e[0], side="left")) if n else 0, 0, e) for e in extras]
+        actions = [(int(np.searchsorted(stamps, e[0], side="left")), 0, e) for e in extras]
         actions += [(j, 1, None) for j in range(first_end, n + 1, CHUNK_ROWS) if j > 0]
         done = 0  # rows written
         for j, ends_chunk, extra in sorted(actions, key=lambda a: a[:2]):
@@ -432,7 +433,7 @@ class FoxgloveSink:
                 self._writer.message(self._ids[extra[1]], extra[0], extra[2])
         if n > done:
             self._rows(records, starts, channels, times, done * k, n * k)
-        self._unflushed = (self._unflushed + n) % CHUNK_ROWS if n else self._unflushed
+        self._unflushed = (self._unflushed + n) % CHUNK_ROWS
 
     def _rows(self, records, starts, channels, times, a: int, b: int) -> None:
         """Messages a .. b-1 of the block's records to the file."""

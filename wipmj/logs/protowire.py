@@ -119,7 +119,10 @@ class Encoder:
         """The messages of each type for the n rows of `values` (n, m), as {key: n messages}."""
         if len(values) == 0:
             return {k: [] for k in self.keys}
-        raw, ends = self.encode_raw(values)
+        return self.split(*self.encode_raw(values))
+
+    def split(self, raw: np.ndarray, ends: np.ndarray) -> dict[str, list[bytes]]:
+        """encode_raw's bytes and ends as {key: the rows' messages of that type}."""
         blob = raw.tobytes()
         flat = ends.ravel().tolist()
         starts = [0, *flat[:-1]]

@@ -591,10 +591,12 @@ def run(
     """Run every episode, evaluate the claims, and with draw(episodes, ctrl_for, figures directory,
     claim ids, jobs=jobs) -> {claim id: file name} (claim_plots.plot_all, which reads this module) write the
     figures of all claims, of those that do not hold (figures="failed") or none; returns the report."""
-    if figures not in ("none", "failed", "all"):
-        raise ValueError(f"figures {figures!r}: expected none, failed or all")
     from wipmj import catalog, scenario
     from wipmj.robot import model, plants
+    from wipmj.studies import FIGURES
+
+    if figures not in FIGURES:
+        raise ValueError(f"figures {figures!r}: expected one of {', '.join(FIGURES)}")
 
     check_model(model_path)
     check_controller(controller, model_path)

@@ -22,7 +22,7 @@ def validate(suite: str, out: Path, *, progress=sys.stderr, **options) -> dict:
     from wipmj.studies.plots import plot_gaps
 
     report = suites.run_suite(suite, out, progress=progress, **options)
-    if options.get("figures", "failed") != "none":
+    if report["figures"] != "none":
         plot_gaps(report, out / "gaps.png")
     _write(out, report, suites.markdown(report))
     return report

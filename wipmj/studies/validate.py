@@ -25,7 +25,7 @@ from wipmj.progress import bar
 from wipmj.robot.model import DEFAULT_MODEL
 from wipmj.robot.plants import PLANTS
 from wipmj.scenario import BUILTIN_DIR, SLIP_FRICTION
-from wipmj.studies import compare, provenance, workers
+from wipmj.studies import FIGURES, compare, provenance, workers
 
 
 def split_case(key: str) -> tuple[str, str | None]:
@@ -222,9 +222,6 @@ def gap_checks(checks, gap_full: dict, gap_paper: dict) -> list[Check]:
     return out
 
 
-FIGURES = ("none", "failed", "all")  # --figures: which cases get their figure (default: the failed ones)
-
-
 def run_case(task: dict) -> dict:
     """Worker: one case, its episodes on each plant one after the other; then its checks and gaps,
     its figure (task["figures"]), and the case saved for --resume. Only the case's entry (summaries,
@@ -386,7 +383,8 @@ def run_suite(
                         continue
                     t, entry = r["task"], r["case"]
                     results[(t["scenario"], t["controller"])] = entry
-                    shown.set_postfix_str(f"{entry['name']}: {'ERROR' if entry['error'] else _verdict(entry)}")
+                    verdict = "ERROR" if entry["error"] else ("pass" if entry["passed"] else "FAIL")
+                    shown.set_postfix_str(f"{entry['name']}: {verdict}")
                     shown.update(1)
             pending = lost
             if pending:
@@ -403,10 +401,6 @@ def run_suite(
     report["resumed_cases"] = len(tasks) - len(todo)
     report["figures"] = figures
     return report
-
-
-def _verdict(entry: dict) -> str:
-    return "pass" if entry["passed"] else "FAIL"
 
 
 def case_entry(scenario_name: str, controller: str, runs: dict) -> dict:
